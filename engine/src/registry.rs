@@ -1,0 +1,118 @@
+//! Explicit registration of node kinds and artifact types. Duplicates are errors; listings
+//! are sorted.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use crate::artifact::{Artifact, ArtifactType, DecodeError, Decoder};
+use crate::node::{Erased, ErasedNode, Node};
+
+type DecodeFn = fn(&[u8]) -> Result<Arc<dyn Artifact>, DecodeError>;
+
+/// What the engine knows about one artifact type.
+#[derive(Clone)]
+pub struct ArtifactInfo {
+    pub type_name: &'static str,
+    pub doc: &'static str,
+    pub export_formats: &'static [&'static str],
+    pub decode: DecodeFn,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RegistryError {
+    #[error("node kind `{0}` is registered twice")]
+    DuplicateKind(&'static str),
+    #[error("artifact type `{0}` is registered twice")]
+    DuplicateArtifact(&'static str),
+    #[error("node `{kind}` port `{port}` uses artifact type `{artifact}`, which is not registered")]
+    UnknownArtifact { kind: &'static str, port: &'static str, artifact: &'static str },
+}
+
+/// All node kinds and artifact types a run can use.
+#[derive(Default, Clone)]
+pub struct NodeRegistry {
+    nodes: BTreeMap<&'static str, Arc<dyn ErasedNode>>,
+    artifacts: BTreeMap<&'static str, ArtifactInfo>,
+}
+
+fn decode_as<T: ArtifactType>(payload: &[u8]) -> Result<Arc<dyn Artifact>, DecodeError> {
+    let mut dec = Decoder::new(payload);
+    let value = T::decode(&mut dec)?;
+    if !dec.is_finished() {
+        return Err(DecodeError::Invalid(format!("trailing bytes after `{}`", T::TYPE_NAME)));
+    }
+    Ok(Arc::new(value))
+}
+
+impl NodeRegistry {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn register<N: Node>(&mut self, node: N) -> Result<(), RegistryError>
+    where
+        N::Params: std::fmt::Debug,
+    {
+        if self.nodes.contains_key(N::KIND) {
+            return Err(RegistryError::DuplicateKind(N::KIND));
+        }
+        self.nodes.insert(N::KIND, Arc::new(Erased(node)));
+        Ok(())
+    }
+
+    pub fn register_artifact<T: ArtifactType>(&mut self) -> Result<(), RegistryError> {
+        if self.artifacts.contains_key(T::TYPE_NAME) {
+            return Err(RegistryError::DuplicateArtifact(T::TYPE_NAME));
+        }
+        self.artifacts.insert(
+            T::TYPE_NAME,
+            ArtifactInfo {
+                type_name: T::TYPE_NAME,
+                doc: T::DOC,
+                export_formats: T::EXPORT_FORMATS,
+                decode: decode_as::<T>,
+            },
+        );
+        Ok(())
+    }
+
+    /// Registers an artifact type unless it is already there (several node crates share
+    /// the common types).
+    pub fn ensure_artifact<T: ArtifactType>(&mut self) {
+        let _ = self.register_artifact::<T>();
+    }
+
+    /// Checks that every port names a registered artifact type.
+    pub fn check(&self) -> Result<(), RegistryError> {
+        for node in self.nodes.values() {
+            for port in node.inputs().into_iter().chain(node.outputs()) {
+                if !self.artifacts.contains_key(port.artifact) {
+                    return Err(RegistryError::UnknownArtifact {
+                        kind: node.kind(),
+                        port: port.name,
+                        artifact: port.artifact,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub fn node(&self, kind: &str) -> Option<&Arc<dyn ErasedNode>> {
+        self.nodes.get(kind)
+    }
+    pub fn artifact(&self, type_name: &str) -> Option<&ArtifactInfo> {
+        self.artifacts.get(type_name)
+    }
+    /// Node kinds, sorted.
+    pub fn kinds(&self) -> impl Iterator<Item = &'static str> + '_ {
+        self.nodes.keys().copied()
+    }
+    pub fn nodes(&self) -> impl Iterator<Item = &Arc<dyn ErasedNode>> + '_ {
+        self.nodes.values()
+    }
+    /// Artifact types, sorted.
+    pub fn artifacts(&self) -> impl Iterator<Item = &ArtifactInfo> + '_ {
+        self.artifacts.values()
+    }
+}

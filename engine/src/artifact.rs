@@ -19,6 +19,10 @@ pub trait Artifact: Any + Send + Sync + fmt::Debug {
     /// `"ply"`, one of the type's [`ArtifactType::EXPORT_FORMATS`]).
     fn export(&self, path: &Path, format: &str) -> Result<(), ExportError>;
     fn as_any(&self) -> &dyn Any;
+    /// Named scalars this artifact holds (metric tables), collected by sweeps into columns.
+    fn scalars(&self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
 }
 
 /// The static side of an artifact type, used for registration and decoding.

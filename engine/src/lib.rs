@@ -5,8 +5,16 @@
 //! nodes through [`ErasedNode`] and artifacts through [`Artifact`].
 
 pub mod artifact;
+pub mod cache;
+pub mod exec;
+pub mod explain;
+pub mod graph;
 pub mod node;
 pub mod registry;
+pub mod session;
+pub mod source;
+pub mod sweep;
+pub mod syntax;
 
 pub use artifact::{Artifact, ArtifactType, DecodeError, Decoder, Encoder, ExportError};
 pub use node::{

@@ -1,11 +1,10 @@
-//! The `econ` command line: runs, explains and sweeps graph files.
+//! The `econ` command line: runs, explains, validates and sweeps graph files, and manages the
+//! cache. Only the CLI prints, reads environment variables or chooses paths.
 
 mod builtin;
+mod cli;
+mod progress;
 
-fn main() -> anyhow::Result<()> {
-    let registry = builtin::registry()?;
-    for kind in registry.kinds() {
-        println!("{kind}");
-    }
-    Ok(())
+fn main() {
+    std::process::exit(cli::main());
 }

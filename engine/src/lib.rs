@@ -4,6 +4,8 @@
 //! Architecture invariant: the engine knows nothing about humans, meshes or ONNX. It sees
 //! nodes through [`ErasedNode`] and artifacts through [`Artifact`].
 
+extern crate self as econ_engine;
+
 pub mod artifact;
 pub mod cache;
 pub mod exec;
@@ -15,6 +17,7 @@ pub mod session;
 pub mod source;
 pub mod sweep;
 pub mod syntax;
+pub mod testing;
 
 pub use artifact::{Artifact, ArtifactType, DecodeError, Decoder, Encoder, ExportError};
 pub use node::{

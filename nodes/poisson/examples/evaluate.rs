@@ -1,0 +1,49 @@
+//! Reconstructs a PLY point file and reports time, size, topology, volume and exact P2S
+//! distances against a ground-truth mesh: `cargo run --release -p econ-poisson --example
+//! evaluate -- POINTS.ply GT.ply DEPTH [DIAG]`.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::path::Path;
+use std::time::Instant;
+
+use econ_poisson::{reconstruct, PoissonSettings};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() < 4 {
+        eprintln!("usage: evaluate POINTS.ply GT.ply DEPTH [DIAG] [OUT.ply]");
+        std::process::exit(2);
+    }
+    let cloud = econ_io::read_ply(Path::new(&args[1])).expect("points");
+    let gt = econ_io::read_ply(Path::new(&args[2])).expect("ground truth");
+    let depth: u32 = args[3].parse().expect("depth");
+    let diag: f64 = args.get(4).map(|s| s.parse().expect("diag")).unwrap_or(1.9848);
+    let settings = PoissonSettings { depth, ..PoissonSettings::default() };
+    let normals = cloud.normals.clone().expect("normals");
+    let t0 = Instant::now();
+    let (positions, triangles, stats) = reconstruct(&cloud.positions, &normals, None, &settings, &|| false).expect("reconstruct");
+    let wall_secs = t0.elapsed().as_secs_f64();
+    println!("depth {depth}: {wall_secs:.2} s, {} V, {} F, {stats:?}", positions.len(), triangles.len());
+    if let Some(out) = args.get(5) {
+        econ_types::write_ply(Path::new(out), &econ_types::Mesh::new(positions.clone(), triangles.clone()), econ_types::PlyEncoding::BinaryLittleEndian).unwrap();
+    }
+    let topo = common::topology(positions.len(), &triangles);
+    println!("topology {topo:?}, genus-equivalent handles vs GT χ=2: {}", (2 - topo.euler) / 2);
+    println!("volume {:.6} (GT {:.6})", common::volume(&positions, &triangles), common::volume(&gt.positions, &gt.triangles));
+    let out_samples = common::sample_surface(&positions, &triangles, 100_000, 1);
+    let gt_samples = common::sample_surface(&gt.positions, &gt.triangles, 100_000, 2);
+    let gt_grid = common::TriangleGrid::new(&gt.positions, &gt.triangles);
+    let out_grid = common::TriangleGrid::new(&positions, &triangles);
+    let t1 = Instant::now();
+    let out_to_gt: f64 = out_samples.iter().map(|&p| gt_grid.distance(p)).sum::<f64>() / out_samples.len() as f64;
+    let gt_to_out: f64 = gt_samples.iter().map(|&p| out_grid.distance(p)).sum::<f64>() / gt_samples.len() as f64;
+    println!(
+        "P2S out→GT {:.3e}, GT→out {:.3e}, sym {:.3e} × diag ({:.1} s eval)",
+        out_to_gt / diag,
+        gt_to_out / diag,
+        0.5 * (out_to_gt + gt_to_out) / diag,
+        t1.elapsed().as_secs_f64()
+    );
+}

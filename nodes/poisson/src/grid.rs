@@ -1,0 +1,276 @@
+//! Block-sparse node grids of one octree level: 8³-node blocks found through a hash map.
+//!
+//! A level-`L` grid has nodes `0..=2^L` per axis (node `i` sits at `i / 2^L` in the unit
+//! cube). Fields are plain `Vec<f32>` indexed by `block * BLOCK_NODES + local`, with
+//! `local = x + 8 y + 64 z`.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+pub(crate) const BLOCK: i32 = 8;
+pub(crate) const BLOCK_NODES: usize = 512;
+
+/// A multiply-shift hasher for packed block keys (the keys are already well spread).
+#[derive(Default)]
+pub(crate) struct KeyHasher(u64);
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    fn write_u64(&mut self, k: u64) {
+        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+pub(crate) type KeyMap<V> = HashMap<u64, V, BuildHasherDefault<KeyHasher>>;
+
+pub(crate) fn block_key(b: [i32; 3]) -> u64 {
+    (b[0] as u64 & 0x1F_FFFF) | ((b[1] as u64 & 0x1F_FFFF) << 21) | ((b[2] as u64 & 0x1F_FFFF) << 42)
+}
+
+/// The set of allocated blocks of one level.
+pub(crate) struct Layout {
+    pub level: u32,
+    /// `2^level`: the largest node coordinate.
+    pub n_max: i32,
+    index: KeyMap<u32>,
+    pub blocks: Vec<[i32; 3]>,
+}
+
+impl Layout {
+    pub fn new(level: u32) -> Self {
+        Layout { level, n_max: 1 << level, index: KeyMap::default(), blocks: Vec::new() }
+    }
+    pub fn n_blocks(&self) -> usize {
+        self.blocks.len()
+    }
+    pub fn n_slots(&self) -> usize {
+        self.blocks.len() * BLOCK_NODES
+    }
+    fn block_in_domain(&self, b: [i32; 3]) -> bool {
+        let last = self.n_max / BLOCK;
+        b.iter().all(|&c| (0..=last).contains(&c))
+    }
+    /// Adds a block (ignored outside the domain); returns its index if allocated.
+    pub fn ensure_block(&mut self, b: [i32; 3]) -> Option<u32> {
+        if !self.block_in_domain(b) {
+            return None;
+        }
+        let next = self.blocks.len() as u32;
+        let idx = *self.index.entry(block_key(b)).or_insert(next);
+        if idx == next {
+            self.blocks.push(b);
+        }
+        Some(idx)
+    }
+    pub fn block_index(&self, b: [i32; 3]) -> Option<u32> {
+        self.index.get(&block_key(b)).copied()
+    }
+    /// Slot of node `n`, if its block is allocated.
+    pub fn slot(&self, n: [i32; 3]) -> Option<usize> {
+        if n.iter().any(|&c| c < 0) {
+            return None;
+        }
+        let b = [n[0] >> 3, n[1] >> 3, n[2] >> 3];
+        let idx = self.block_index(b)? as usize;
+        Some(idx * BLOCK_NODES + local_index([n[0] & 7, n[1] & 7, n[2] & 7]))
+    }
+    pub fn node_of_slot(&self, slot: usize) -> [i32; 3] {
+        let b = self.blocks[slot / BLOCK_NODES];
+        let l = slot % BLOCK_NODES;
+        [b[0] * BLOCK + (l & 7) as i32, b[1] * BLOCK + ((l >> 3) & 7) as i32, b[2] * BLOCK + (l >> 6) as i32]
+    }
+    /// Copies the box of nodes `lo .. lo + size` of `field` into `out` (x fastest),
+    /// writing `fill` for nodes whose block is not allocated.
+    pub fn gather_box(&self, field: &[f32], lo: [i32; 3], size: [usize; 3], fill: f32, out: &mut [f32]) {
+        let mut o = 0;
+        for z in 0..size[2] as i32 {
+            let nz = lo[2] + z;
+            for y in 0..size[1] as i32 {
+                let ny = lo[1] + y;
+                let mut cached_block = i32::MIN;
+                let mut cached_base: Option<usize> = None;
+                for x in 0..size[0] as i32 {
+                    let nx = lo[0] + x;
+                    let bx = nx >> 3;
+                    if bx != cached_block {
+                        cached_block = bx;
+                        cached_base = if nx < 0 || ny < 0 || nz < 0 {
+                            None
+                        } else {
+                            self.block_index([bx, ny >> 3, nz >> 3])
+                                .map(|i| i as usize * BLOCK_NODES + local_index([0, ny & 7, nz & 7]))
+                        };
+                    }
+                    out[o] = match cached_base {
+                        Some(base) => field[base + (nx & 7) as usize],
+                        None => fill,
+                    };
+                    o += 1;
+                }
+            }
+        }
+    }
+}
+
+pub(crate) fn local_index(l: [i32; 3]) -> usize {
+    (l[0] + BLOCK * l[1] + BLOCK * BLOCK * l[2]) as usize
+}
+
+/// Blocks of `layout` plus those needed to hold the one-node dilation of the nodes where
+/// `keep` holds.
+pub(crate) fn dilated_blocks(layout: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
+    let mut out = Vec::new();
+    for (bi, b) in layout.blocks.iter().enumerate() {
+        let mut lo = [false; 3];
+        let mut hi = [false; 3];
+        let mut any = false;
+        for l in 0..BLOCK_NODES {
+            if keep(bi * BLOCK_NODES + l) {
+                any = true;
+                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
+                for a in 0..3 {
+                    lo[a] |= c[a] == 0;
+                    hi[a] |= c[a] == BLOCK - 1;
+                }
+            }
+        }
+        if !any {
+            continue;
+        }
+        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 1 } else { 0 });
+        for dz in range(2) {
+            for dy in range(1) {
+                for dx in range(0) {
+                    out.push([b[0] + dx, b[1] + dy, b[2] + dz]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Fine-level blocks that hold the prolongation (by degree-1 refinement) of the nodes of a
+/// coarse level where `keep` holds. Coarse node `m` reaches fine nodes `2m-1 ..= 2m+1`.
+pub(crate) fn child_blocks(coarse: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
+    let mut out = Vec::new();
+    for (bi, b) in coarse.blocks.iter().enumerate() {
+        let mut lo = [false; 3];
+        let mut any = false;
+        for l in 0..BLOCK_NODES {
+            if keep(bi * BLOCK_NODES + l) {
+                any = true;
+                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
+                for a in 0..3 {
+                    lo[a] |= c[a] == 0;
+                }
+            }
+        }
+        if !any {
+            continue;
+        }
+        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=1;
+        for dz in range(2) {
+            for dy in range(1) {
+                for dx in range(0) {
+                    out.push([2 * b[0] + dx, 2 * b[1] + dy, 2 * b[2] + dz]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Coarse-level blocks that receive the restriction of a fine level's nodes where `keep` holds.
+pub(crate) fn parent_blocks(fine: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
+    let mut out = Vec::new();
+    for (bi, b) in fine.blocks.iter().enumerate() {
+        if !(0..BLOCK_NODES).any(|l| keep(bi * BLOCK_NODES + l)) {
+            continue;
+        }
+        // Fine nodes 8b .. 8b+7 have parents 4b-0 .. 4b+4 (floor/ceil of n/2).
+        for dz in 0..=(b[2] & 1) {
+            for dy in 0..=(b[1] & 1) {
+                for dx in 0..=(b[0] & 1) {
+                    out.push([(b[0] >> 1) + dx, (b[1] >> 1) + dy, (b[2] >> 1) + dz]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Degree-1 prolongation: `fine[f] = Σ_parents w · coarse[parent]` for every slot of `fine_layout`
+/// (weights ½ per odd coordinate). `fill` stands for coarse nodes that are not allocated.
+pub(crate) fn prolong(coarse_layout: &Layout, coarse: &[f32], fine_layout: &Layout, fill: f32) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut fine = vec![0.0f32; fine_layout.n_slots()];
+    fine.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || vec![0.0f32; 10 * 10 * 10],
+        |buf, (bi, out)| {
+            let fb = fine_layout.blocks[bi];
+            // Parents of fine nodes 8fb .. 8fb+7 are coarse nodes 4fb .. 4fb+4.
+            let lo = [4 * fb[0], 4 * fb[1], 4 * fb[2]];
+            coarse_layout.gather_box(coarse, lo, [5, 5, 5], fill, buf);
+            for l in 0..BLOCK_NODES {
+                let c = [(l & 7) as usize, ((l >> 3) & 7) as usize, (l >> 6) as usize];
+                let mut acc = 0.0f32;
+                let (x0, y0, z0) = (c[0] / 2, c[1] / 2, c[2] / 2);
+                let xs: &[(usize, f32)] = if c[0] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
+                let ys: &[(usize, f32)] = if c[1] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
+                let zs: &[(usize, f32)] = if c[2] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
+                for &(dz, wz) in zs {
+                    for &(dy, wy) in ys {
+                        for &(dx, wx) in xs {
+                            acc += wx * wy * wz * buf[(x0 + dx) + 5 * (y0 + dy) + 25 * (z0 + dz)];
+                        }
+                    }
+                }
+                out[l] = acc;
+            }
+        },
+    );
+    fine
+}
+
+/// Degree-1 restriction (transpose of [`prolong`]): `coarse[m] = Σ_k w_k fine[2m+k]`.
+pub(crate) fn restrict(fine_layout: &Layout, fine: &[f32], coarse_layout: &Layout) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut coarse = vec![0.0f32; coarse_layout.n_slots()];
+    coarse.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || vec![0.0f32; 17 * 17 * 17],
+        |buf, (bi, out)| {
+            let cb = coarse_layout.blocks[bi];
+            // Coarse nodes 8cb .. 8cb+7 gather fine nodes 16cb-1 .. 16cb+15.
+            let lo = [16 * cb[0] - 1, 16 * cb[1] - 1, 16 * cb[2] - 1];
+            fine_layout.gather_box(fine, lo, [17, 17, 17], 0.0, buf);
+            const W: [f32; 3] = [0.5, 1.0, 0.5];
+            for l in 0..BLOCK_NODES {
+                let c = [(l & 7) as usize, ((l >> 3) & 7) as usize, (l >> 6) as usize];
+                let mut acc = 0.0f32;
+                for (kz, wz) in W.iter().enumerate() {
+                    for (ky, wy) in W.iter().enumerate() {
+                        let row = (2 * c[1] + ky) * 17 + (2 * c[2] + kz) * 289;
+                        for (kx, wx) in W.iter().enumerate() {
+                            acc += wx * wy * wz * buf[row + 2 * c[0] + kx];
+                        }
+                    }
+                }
+                out[l] = acc;
+            }
+        },
+    );
+    coarse
+}
+
+pub(crate) fn layout_from(level: u32, blocks: impl IntoIterator<Item = [i32; 3]>) -> Layout {
+    let mut layout = Layout::new(level);
+    for b in blocks {
+        layout.ensure_block(b);
+    }
+    layout
+}

@@ -1,0 +1,762 @@
+//! Screened Poisson reconstruction: density-adaptive splatting, hierarchical degree-1 B-spline
+//! FEM on block-sparse dyadic grids, cascadic conjugate-gradient solve, crack-free extraction.
+//!
+//! # Method (Kazhdan, Bolitho, Hoppe 2006; Kazhdan & Hoppe 2013)
+//! The implicit function is `χ = Σ_levels Σ_nodes x_{L,n} φ_{L,n}`, a sum of trilinear hat
+//! functions of every level `L` (grid spacing `2^-L` in the unit cube). Level `full_depth`
+//! is complete; finer levels only hold nodes near the samples (a narrow band). Each sample's
+//! normal is splatted, weighted by its estimated surface area, at a depth chosen from the local
+//! sampling density (`samples_per_node`), and the vector field is expressed exactly on the
+//! finest level by refinement. The right-hand side `b = ∫ ∇φ · V` is computed on the finest
+//! level and restricted (transpose of refinement) to every coarser one, so every level sees
+//! the same Galerkin system `(K + α S) χ = b`, `K` the stiffness, `S` the screening matrix
+//! `Σ_i a_i φ(p_i) φ(p_i)`. Solved coarse to fine: each level corrects the coarser sum on its
+//! band with preconditioned CG; outside the band the finer coefficients stay zero.
+//!
+//! # Extraction
+//! Outside a level's band the total field is exactly the trilinear interpolation of the coarser
+//! total, so a cell there can only cross the iso-value if its parent cell does. Cells are
+//! therefore tracked coarse to fine (children of candidate cells plus every band cell), and the
+//! final surface is polygonised on one virtual finest grid: no octree levels meet in the
+//! output, hence no cracks. The iso-value is the area-weighted mean of `χ` at the samples.
+
+use rayon::prelude::*;
+
+use crate::extract::{cell_loops, edge_start};
+use crate::grid::{child_blocks, dilated_blocks, layout_from, parent_blocks, prolong, restrict, Layout, BLOCK_NODES, KeyMap};
+use crate::PoissonError;
+
+/// Settings of one reconstruction (see the node params for their meaning).
+#[derive(Debug, Clone)]
+pub struct PoissonSettings {
+    pub depth: u32,
+    pub point_weight: f64,
+    pub samples_per_node: f64,
+    pub scale: f64,
+    pub full_depth: u32,
+    /// CG iterations per band level.
+    pub iterations: u32,
+    /// Refuse runs whose estimated memory exceeds this many bytes.
+    pub max_memory_bytes: u64,
+}
+
+impl Default for PoissonSettings {
+    fn default() -> Self {
+        PoissonSettings {
+            depth: 10,
+            point_weight: 2.0,
+            samples_per_node: 1.5,
+            scale: 1.1,
+            full_depth: 5,
+            iterations: 24,
+            max_memory_bytes: 16 << 30,
+        }
+    }
+}
+
+/// Counters of one run, for reports and tests.
+#[derive(Debug, Clone, Default)]
+pub struct PoissonStats {
+    pub iso_value: f32,
+    pub mean_splat_depth: f64,
+    pub n_finest_band_nodes: usize,
+    pub n_unknowns: usize,
+}
+
+/// The unit-cube frame of the reconstruction.
+struct Cube {
+    origin: [f64; 3],
+    side: f64,
+}
+
+struct LevelPoints {
+    /// Slots of the 8 cell corners of every point at this level.
+    slots: Vec<[u32; 8]>,
+    weights: Vec<[f32; 8]>,
+}
+
+/// Trilinear weights of `u` (unit cube) at `level`: the cell's min node and 8 corner weights.
+fn cell_weights(u: [f64; 3], level: u32) -> ([i32; 3], [f32; 8]) {
+    let n = (1u32 << level) as f64;
+    let mut base = [0i32; 3];
+    let mut frac = [0f64; 3];
+    for a in 0..3 {
+        let g = (u[a] * n).clamp(0.0, n - 1e-9);
+        base[a] = g.floor() as i32;
+        frac[a] = g - base[a] as f64;
+    }
+    let w = std::array::from_fn(|k| {
+        let wx = if k & 1 == 1 { frac[0] } else { 1.0 - frac[0] };
+        let wy = if k & 2 == 2 { frac[1] } else { 1.0 - frac[1] };
+        let wz = if k & 4 == 4 { frac[2] } else { 1.0 - frac[2] };
+        (wx * wy * wz) as f32
+    });
+    (base, w)
+}
+
+fn corner(base: [i32; 3], k: usize) -> [i32; 3] {
+    [base[0] + (k & 1) as i32, base[1] + ((k >> 1) & 1) as i32, base[2] + ((k >> 2) & 1) as i32]
+}
+
+fn point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
+    let mut out = Vec::with_capacity(units.len());
+    for &u in units {
+        let (base, _) = cell_weights(u, level);
+        for k in [0, 7] {
+            let c = corner(base, k);
+            out.push([c[0] >> 3, c[1] >> 3, c[2] >> 3]);
+        }
+        let c0 = corner(base, 0);
+        let c7 = corner(base, 7);
+        for k in 1..7 {
+            let c = [if k & 1 == 1 { c7[0] } else { c0[0] }, if k & 2 == 2 { c7[1] } else { c0[1] }, if k & 4 == 4 { c7[2] } else { c0[2] }];
+            out.push([c[0] >> 3, c[1] >> 3, c[2] >> 3]);
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+fn level_points(units: &[[f64; 3]], layout: &Layout) -> LevelPoints {
+    let (slots, weights) = units
+        .par_iter()
+        .map(|&u| {
+            let (base, w) = cell_weights(u, layout.level);
+            let s = std::array::from_fn(|k| layout.slot(corner(base, k)).map(|s| s as u32).unwrap_or(u32::MAX));
+            (s, w)
+        })
+        .unzip();
+    LevelPoints { slots, weights }
+}
+
+/// 1-D hat-function integrals: mass (×h) and stiffness (×1/h), by offset −1, 0, +1 and
+/// whether the node sits on the domain boundary (half support).
+fn mass_1d(offset: i32, boundary: bool) -> f64 {
+    match offset {
+        0 if boundary => 1.0 / 3.0,
+        0 => 2.0 / 3.0,
+        _ => 1.0 / 6.0,
+    }
+}
+fn stiffness_1d(offset: i32, boundary: bool) -> f64 {
+    match offset {
+        0 if boundary => 1.0,
+        0 => 2.0,
+        _ => -1.0,
+    }
+}
+
+/// 27-point stiffness stencils for the 8 boundary classes (bit a set: node on a face ⊥ axis a).
+fn stiffness_stencils(h: f64) -> [[f32; 27]; 8] {
+    std::array::from_fn(|class| {
+        let bnd = [class & 1 == 1, class & 2 == 2, class & 4 == 4];
+        std::array::from_fn(|o| {
+            let d = [(o % 3) as i32 - 1, ((o / 3) % 3) as i32 - 1, (o / 9) as i32 - 1];
+            let m: [f64; 3] = std::array::from_fn(|a| mass_1d(d[a], bnd[a]));
+            let s: [f64; 3] = std::array::from_fn(|a| stiffness_1d(d[a], bnd[a]));
+            (h * (s[0] * m[1] * m[2] + m[0] * s[1] * m[2] + m[0] * m[1] * s[2])) as f32
+        })
+    })
+}
+
+/// `out = mask ⊙ (K input)` over every block (input read with a one-node halo, 0 outside).
+fn apply_stiffness(layout: &Layout, stencils: &[[f32; 27]; 8], active: &[bool], input: &[f32], out: &mut [f32]) {
+    let n_max = layout.n_max;
+    out.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || vec![0.0f32; 1000],
+        |buf, (bi, out)| {
+            let act = &active[bi * BLOCK_NODES..(bi + 1) * BLOCK_NODES];
+            if !act.iter().any(|&a| a) {
+                out.fill(0.0);
+                return;
+            }
+            let b = layout.blocks[bi];
+            let lo = [b[0] * 8 - 1, b[1] * 8 - 1, b[2] * 8 - 1];
+            layout.gather_box(input, lo, [10, 10, 10], 0.0, buf);
+            let touches_boundary = (0..3).any(|a| b[a] == 0 || b[a] * 8 + 7 >= n_max);
+            for l in 0..BLOCK_NODES {
+                if !act[l] {
+                    out[l] = 0.0;
+                    continue;
+                }
+                let c = [l & 7, (l >> 3) & 7, l >> 6];
+                let class = if touches_boundary {
+                    let g = [b[0] * 8 + c[0] as i32, b[1] * 8 + c[1] as i32, b[2] * 8 + c[2] as i32];
+                    (0..3).map(|a| ((g[a] == 0 || g[a] == n_max) as usize) << a).sum()
+                } else {
+                    0
+                };
+                let st = &stencils[class];
+                let mut acc = 0.0f32;
+                let mut o = 0;
+                for dz in 0..3 {
+                    for dy in 0..3 {
+                        let row = c[0] + 10 * (c[1] + dy) + 100 * (c[2] + dz);
+                        acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2];
+                        o += 3;
+                    }
+                }
+                out[l] = acc;
+            }
+        },
+    );
+}
+
+fn apply_screening(points: &LevelPoints, coef: &[f32], input: &[f32], out: &mut [f32]) {
+    for ((s, w), &c) in points.slots.iter().zip(&points.weights).zip(coef) {
+        if s[0] == u32::MAX {
+            continue;
+        }
+        let v: f32 = (0..8).map(|k| w[k] * input[s[k] as usize]).sum();
+        for k in 0..8 {
+            out[s[k] as usize] += c * w[k] * v;
+        }
+    }
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p as f64) * (*q as f64)).sum::<f64>()).sum()
+}
+
+/// Reconstructs a closed mesh from oriented points (world frame). Returns positions,
+/// triangles (CCW seen from outside) and run counters.
+pub fn reconstruct(
+    positions: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    weights: Option<&[f32]>,
+    settings: &PoissonSettings,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<(Vec<[f32; 3]>, Vec<[u32; 3]>, PoissonStats), PoissonError> {
+    let cube = check_input(positions, normals, weights, settings)?;
+    let depth = settings.depth;
+    let l0 = settings.full_depth.min(depth).max(1);
+    let units: Vec<[f64; 3]> = positions
+        .iter()
+        .map(|p| std::array::from_fn(|a| (p[a] as f64 - cube.origin[a]) / cube.side))
+        .collect();
+    let n_points = units.len();
+    estimate_memory(point_blocks(&units, depth).len(), settings)?;
+    let sample_weight = |i: usize| weights.map(|w| w[i] as f64).unwrap_or(1.0);
+
+    // Density at the kernel level: points per cell area around each sample.
+    let kernel_level = depth.saturating_sub(2).max(1);
+    let kernel_layout = layout_from(kernel_level, point_blocks(&units, kernel_level));
+    let kernel_points = level_points(&units, &kernel_layout);
+    let mut counts = vec![0.0f32; kernel_layout.n_slots()];
+    for (i, (s, w)) in kernel_points.slots.iter().zip(&kernel_points.weights).enumerate() {
+        for k in 0..8 {
+            counts[s[k] as usize] += w[k] * sample_weight(i) as f32;
+        }
+    }
+    let h_kernel = 1.0 / (1u64 << kernel_level) as f64;
+    let mut areas = vec![0f64; n_points];
+    let mut splat_depths = vec![0f64; n_points];
+    for i in 0..n_points {
+        let (s, w) = (&kernel_points.slots[i], &kernel_points.weights[i]);
+        // Interpolated count ≈ (2/3) × samples per cell area for a surface crossing the grid.
+        let per_cell = 1.5 * (0..8).map(|k| (w[k] * counts[s[k] as usize]) as f64).sum::<f64>();
+        let per_cell = per_cell.max(1e-6);
+        areas[i] = sample_weight(i) * h_kernel * h_kernel / per_cell;
+        let d = kernel_level as f64 + (per_cell / settings.samples_per_node).log(4.0);
+        splat_depths[i] = d.clamp(l0 as f64, depth as f64);
+    }
+    drop(counts);
+    let mean_splat_depth = splat_depths.iter().sum::<f64>() / n_points as f64;
+    let total_area: f64 = areas.iter().sum();
+
+    // Splat area-weighted normals at their depths and refine them to the finest level.
+    let mut field_v: Option<(Layout, [Vec<f32>; 3])> = None;
+    for level in l0..=depth {
+        if cancelled() {
+            return Err(PoissonError::Cancelled);
+        }
+        let h = 1.0 / (1u64 << level) as f64;
+        let here: Vec<usize> = (0..n_points)
+            .filter(|&i| {
+                let d = splat_depths[i];
+                let fl = d.floor() as u32;
+                fl == level || (fl + 1 == level && d > fl as f64)
+            })
+            .collect();
+        let here_units: Vec<[f64; 3]> = here.iter().map(|&i| units[i]).collect();
+        let mut blocks = point_blocks(&here_units, level);
+        if let Some((coarse_layout, coarse)) = &field_v {
+            blocks.extend(child_blocks(coarse_layout, |s| coarse.iter().any(|c| c[s] != 0.0)));
+        }
+        let layout = layout_from(level, blocks);
+        let mut v: [Vec<f32>; 3] = match &field_v {
+            Some((cl, c)) => std::array::from_fn(|a| prolong(cl, &c[a], &layout, 0.0)),
+            None => std::array::from_fn(|_| vec![0.0; layout.n_slots()]),
+        };
+        for &i in &here {
+            let d = splat_depths[i];
+            let fl = d.floor() as u32;
+            let frac = d - fl as f64;
+            let share = if fl == level { if fl == depth { 1.0 } else { 1.0 - frac } } else { frac };
+            let (base, w) = cell_weights(units[i], level);
+            let scale = share * areas[i] / (h * h * h);
+            let n = normals[i];
+            let len = ((n[0] as f64).powi(2) + (n[1] as f64).powi(2) + (n[2] as f64).powi(2)).sqrt();
+            for k in 0..8 {
+                if let Some(s) = layout.slot(corner(base, k)) {
+                    for a in 0..3 {
+                        v[a][s] += (scale * w[k] as f64 * n[a] as f64 / len) as f32;
+                    }
+                }
+            }
+        }
+        field_v = Some((layout, v));
+    }
+    let (v_layout, v) = field_v.ok_or(PoissonError::Failed("no levels".into()))?;
+
+    // Divergence right-hand side on the finest level: b_n = ∫ ∇φ_n · V.
+    let h_fine = 1.0 / (1u64 << depth) as f64;
+    let mut fine_blocks = dilated_blocks(&v_layout, |s| v.iter().any(|c| c[s] != 0.0));
+    fine_blocks.extend(point_blocks(&units, depth));
+    let fine_layout = layout_from(depth, fine_blocks);
+    let b_fine = divergence(&v_layout, &v, &fine_layout, h_fine);
+    drop(v);
+    drop(v_layout);
+
+    // Per level (fine → coarse): layout, rhs, active nodes.
+    struct Level {
+        layout: Layout,
+        rhs: Vec<f32>,
+        active: Vec<bool>,
+    }
+    let mut levels: Vec<Level> = Vec::new();
+    {
+        let mut active = vec![false; fine_layout.n_slots()];
+        for (s, a) in active.iter_mut().enumerate() {
+            *a = b_fine[s] != 0.0;
+        }
+        mark_point_corners(&units, &fine_layout, &mut active);
+        mask_domain(&fine_layout, &mut active);
+        levels.push(Level { layout: fine_layout, rhs: b_fine, active });
+    }
+    for level in (l0..depth).rev() {
+        let fine = levels.last().ok_or(PoissonError::Failed("no levels".into()))?;
+        let mut blocks = parent_blocks(&fine.layout, |s| fine.active[s]);
+        blocks.extend(point_blocks(&units, level));
+        if level == l0 {
+            let last = (1i32 << level) / 8;
+            for z in 0..=last {
+                for y in 0..=last {
+                    for x in 0..=last {
+                        blocks.push([x, y, z]);
+                    }
+                }
+            }
+        }
+        let layout = layout_from(level, blocks);
+        let rhs = restrict(&fine.layout, &fine.rhs, &layout);
+        let fine_mask: Vec<f32> = fine.active.iter().map(|&a| a as u8 as f32).collect();
+        let coarse_mask = restrict(&fine.layout, &fine_mask, &layout);
+        let mut active: Vec<bool> = coarse_mask.iter().map(|&m| m > 0.0).collect();
+        if level == l0 {
+            active.fill(true);
+        }
+        mark_point_corners(&units, &layout, &mut active);
+        mask_domain(&layout, &mut active);
+        levels.push(Level { layout, rhs, active });
+    }
+    levels.reverse();
+
+    // Cascadic solve, coarse → fine, tracking candidate cells for extraction.
+    let iso_band = 0.25f32;
+    let mut total: Option<(Layout, Vec<f32>)> = None;
+    let mut candidates: Vec<[i32; 3]> = Vec::new();
+    let mut n_unknowns = 0usize;
+    let mut n_finest_band_nodes = 0usize;
+    let mut iso_value = 0.0f32;
+    let mut mesh = (Vec::new(), Vec::new());
+    let n_levels = levels.len();
+    for (li, lev) in levels.into_iter().enumerate() {
+        if cancelled() {
+            return Err(PoissonError::Cancelled);
+        }
+        let Level { mut layout, mut rhs, mut active } = lev;
+        let level = layout.level;
+        // Extend by the one-node dilation of the band and by children of candidate cells.
+        for b in dilated_blocks(&layout, |s| active[s]) {
+            layout.ensure_block(b);
+        }
+        for c in &candidates {
+            for dz in 0..2 {
+                for dy in 0..2 {
+                    for dx in 0..2 {
+                        let n = [2 * c[0] + 2 * dx, 2 * c[1] + 2 * dy, 2 * c[2] + 2 * dz];
+                        layout.ensure_block([n[0] >> 3, n[1] >> 3, n[2] >> 3]);
+                    }
+                }
+            }
+        }
+        rhs.resize(layout.n_slots(), 0.0);
+        active.resize(layout.n_slots(), false);
+        let h = 1.0 / (1u64 << level) as f64;
+        let stencils = stiffness_stencils(h);
+        let points = level_points(&units, &layout);
+        // Screening weight α·a_i, scaled by 2^L so that it keeps its strength relative to the
+        // stiffness (∝ h) at every level.
+        let alpha = settings.point_weight * (1u64 << level) as f64;
+        let coef: Vec<f32> = areas.iter().map(|&a| (alpha * a) as f32).collect();
+
+        let mut field = match &total {
+            Some((cl, c)) => prolong(cl, c, &layout, f32::NAN),
+            None => vec![0.0; layout.n_slots()],
+        };
+        if total.is_none() {
+            for s in 0..field.len() {
+                let n = layout.node_of_slot(s);
+                if n.iter().any(|&c| c > layout.n_max) {
+                    field[s] = f32::NAN;
+                }
+            }
+        }
+        let coarse_clean: Vec<f32> = field.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
+        let mut a_coarse = vec![0.0f32; layout.n_slots()];
+        apply_stiffness(&layout, &stencils, &active, &coarse_clean, &mut a_coarse);
+        apply_screening(&points, &coef, &coarse_clean, &mut a_coarse);
+        drop(coarse_clean);
+        for s in 0..rhs.len() {
+            rhs[s] = if active[s] { rhs[s] - a_coarse[s] } else { 0.0 };
+        }
+        drop(a_coarse);
+        let mut diag = vec![0.0f32; layout.n_slots()];
+        for s in 0..diag.len() {
+            if active[s] {
+                let n = layout.node_of_slot(s);
+                let class: usize = (0..3).map(|a| ((n[a] == 0 || n[a] == layout.n_max) as usize) << a).sum();
+                diag[s] = stencils[class][13];
+            }
+        }
+        for ((sl, w), &c) in points.slots.iter().zip(&points.weights).zip(&coef) {
+            for k in 0..8 {
+                if sl[k] != u32::MAX {
+                    diag[sl[k] as usize] += c * w[k] * w[k];
+                }
+            }
+        }
+        let max_iters = if li == 0 { 300 } else { settings.iterations as usize };
+        let x = conjugate_gradient(&layout, &stencils, &active, &points, &coef, &diag, &rhs, max_iters, if li == 0 { 1e-6 } else { 1e-5 });
+        drop(rhs);
+        drop(diag);
+        n_unknowns += active.iter().filter(|&&a| a).count();
+        for s in 0..field.len() {
+            field[s] += x[s];
+        }
+        drop(x);
+
+        if li + 1 < n_levels {
+            candidates = scan_cells(&layout, &field, |min, max| min <= iso_band && max >= -iso_band);
+        } else {
+            n_finest_band_nodes = active.iter().filter(|&&a| a).count();
+            let mut sum = 0.0f64;
+            for ((s, w), &a) in points.slots.iter().zip(&points.weights).zip(&areas) {
+                let v: f64 = (0..8).map(|k| (w[k] * field[s[k] as usize]) as f64).sum();
+                sum += a * v;
+            }
+            iso_value = (sum / total_area) as f32;
+            if !iso_value.is_finite() || iso_value.abs() > iso_band {
+                return Err(PoissonError::Failed(format!(
+                    "iso-value {iso_value} outside the tracked band ±{iso_band}: the normals may be inconsistent"
+                )));
+            }
+            mesh = polygonise(&layout, &field, iso_value, &cube);
+        }
+        total = Some((layout, field));
+    }
+    let stats = PoissonStats { iso_value, mean_splat_depth, n_finest_band_nodes, n_unknowns };
+    Ok((mesh.0, mesh.1, stats))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn conjugate_gradient(
+    layout: &Layout,
+    stencils: &[[f32; 27]; 8],
+    active: &[bool],
+    points: &LevelPoints,
+    coef: &[f32],
+    diag: &[f32],
+    rhs: &[f32],
+    max_iters: usize,
+    rel_tol: f64,
+) -> Vec<f32> {
+    let n = rhs.len();
+    let mut x = vec![0.0f32; n];
+    let mut r = rhs.to_vec();
+    let precondition = |r: &[f32], z: &mut [f32]| {
+        z.par_iter_mut().zip(r).zip(diag).for_each(|((z, &r), &d)| *z = if d > 0.0 { r / d } else { 0.0 });
+    };
+    let mut z = vec![0.0f32; n];
+    precondition(&r, &mut z);
+    let mut p = z.clone();
+    let mut q = vec![0.0f32; n];
+    let mut rz = dot(&r, &z);
+    let r0 = dot(&r, &r).sqrt();
+    if r0 == 0.0 {
+        return x;
+    }
+    for _ in 0..max_iters {
+        apply_stiffness(layout, stencils, active, &p, &mut q);
+        apply_screening(points, coef, &p, &mut q);
+        let pq = dot(&p, &q);
+        if pq <= 0.0 {
+            break;
+        }
+        let step = (rz / pq) as f32;
+        x.par_iter_mut().zip(&p).for_each(|(x, &p)| *x += step * p);
+        r.par_iter_mut().zip(&q).for_each(|(r, &q)| *r -= step * q);
+        if dot(&r, &r).sqrt() < rel_tol * r0 {
+            break;
+        }
+        precondition(&r, &mut z);
+        let rz_next = dot(&r, &z);
+        let beta = (rz_next / rz) as f32;
+        rz = rz_next;
+        p.par_iter_mut().zip(&z).for_each(|(p, &z)| *p = z + beta * *p);
+    }
+    x
+}
+
+fn mark_point_corners(units: &[[f64; 3]], layout: &Layout, active: &mut [bool]) {
+    for &u in units {
+        let (base, _) = cell_weights(u, layout.level);
+        for k in 0..8 {
+            if let Some(s) = layout.slot(corner(base, k)) {
+                active[s] = true;
+            }
+        }
+    }
+}
+
+fn mask_domain(layout: &Layout, active: &mut [bool]) {
+    for (s, a) in active.iter_mut().enumerate() {
+        if *a && layout.node_of_slot(s).iter().any(|&c| c > layout.n_max) {
+            *a = false;
+        }
+    }
+}
+
+fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> Vec<f32> {
+    // ∫ ∂_a φ_n φ_m = h² G(d_a) M(d_b) M(d_c), G(−1) = ½, G(+1) = −½ (d = m − n).
+    let g = |d: i32| match d {
+        -1 => 0.5,
+        1 => -0.5,
+        _ => 0.0,
+    };
+    let stencil: [[f32; 27]; 3] = std::array::from_fn(|axis| {
+        std::array::from_fn(|o| {
+            let d = [(o % 3) as i32 - 1, ((o / 3) % 3) as i32 - 1, (o / 9) as i32 - 1];
+            let mut val = h * h;
+            for a in 0..3 {
+                val *= if a == axis { g(d[a]) } else { mass_1d(d[a], false) };
+            }
+            val as f32
+        })
+    });
+    let mut out = vec![0.0f32; layout.n_slots()];
+    out.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || vec![0.0f32; 1000],
+        |buf, (bi, out)| {
+            let b = layout.blocks[bi];
+            let lo = [b[0] * 8 - 1, b[1] * 8 - 1, b[2] * 8 - 1];
+            for axis in 0..3 {
+                v_layout.gather_box(&v[axis], lo, [10, 10, 10], 0.0, buf);
+                let st = &stencil[axis];
+                for l in 0..BLOCK_NODES {
+                    let c = [l & 7, (l >> 3) & 7, l >> 6];
+                    let mut acc = 0.0f32;
+                    let mut o = 0;
+                    for dz in 0..3 {
+                        for dy in 0..3 {
+                            let row = c[0] + 10 * (c[1] + dy) + 100 * (c[2] + dz);
+                            acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2];
+                            o += 3;
+                        }
+                    }
+                    out[l] += acc;
+                }
+            }
+        },
+    );
+    out
+}
+
+/// Min corners of cells (all 8 corners finite) whose value range passes `keep(min, max)`.
+fn scan_cells(layout: &Layout, field: &[f32], keep: impl Fn(f32, f32) -> bool + Sync) -> Vec<[i32; 3]> {
+    let n_max = layout.n_max;
+    let mut out: Vec<[i32; 3]> = (0..layout.n_blocks())
+        .into_par_iter()
+        .map_init(
+            || vec![0.0f32; 729],
+            |buf, bi| {
+                let b = layout.blocks[bi];
+                let lo = [b[0] * 8, b[1] * 8, b[2] * 8];
+                layout.gather_box(field, lo, [9, 9, 9], f32::NAN, buf);
+                let mut found = Vec::new();
+                for z in 0..8 {
+                    for y in 0..8 {
+                        for x in 0..8 {
+                            let g = [lo[0] + x as i32, lo[1] + y as i32, lo[2] + z as i32];
+                            if g.iter().any(|&c| c >= n_max) {
+                                continue;
+                            }
+                            let vals = cell_values(buf, [x, y, z], 9);
+                            if vals.iter().any(|v| !v.is_finite()) {
+                                continue;
+                            }
+                            let (mn, mx) = vals.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+                            if keep(mn, mx) {
+                                found.push(g);
+                            }
+                        }
+                    }
+                }
+                found
+            },
+        )
+        .flatten()
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+fn cell_values(buf: &[f32], c: [usize; 3], stride: usize) -> [f32; 8] {
+    std::array::from_fn(|k| buf[(c[0] + (k & 1)) + stride * (c[1] + ((k >> 1) & 1)) + stride * stride * (c[2] + ((k >> 2) & 1))])
+}
+
+/// Polygonises every finest-level cell that crosses `iso`; vertices are welded per grid edge.
+fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    let cells = scan_cells(layout, field, |mn, mx| mn < iso && mx >= iso);
+    let n_axis = layout.n_max as u64 + 1;
+    let scale = cube.side / layout.n_max as f64;
+    let mut vertex_of_edge: KeyMap<u32> = KeyMap::default();
+    vertex_of_edge.reserve(cells.len() * 2);
+    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(cells.len() * 2);
+    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(cells.len() * 2);
+    let mut loops = Vec::new();
+    let mut ring: Vec<u32> = Vec::new();
+    let value_at = |n: [i32; 3]| layout.slot(n).map(|s| field[s]).unwrap_or(f32::NAN);
+    for &c in &cells {
+        let values: [f32; 8] = std::array::from_fn(|k| value_at(corner(c, k)));
+        cell_loops(&values, iso, &mut loops);
+        for lp in &loops {
+            ring.clear();
+            for &e in lp {
+                let (start, axis) = edge_start(e);
+                let n0 = [c[0] + start[0], c[1] + start[1], c[2] + start[2]];
+                let key = ((n0[2] as u64 * n_axis + n0[1] as u64) * n_axis + n0[0] as u64) * 3 + axis as u64;
+                let idx = *vertex_of_edge.entry(key).or_insert_with(|| {
+                    let mut n1 = n0;
+                    n1[axis] += 1;
+                    let (v0, v1) = (value_at(n0), value_at(n1));
+                    let t = ((iso - v0) / (v1 - v0)).clamp(1e-3, 1.0 - 1e-3) as f64;
+                    let mut p = [0f32; 3];
+                    for a in 0..3 {
+                        let g = n0[a] as f64 + if a == axis { t } else { 0.0 };
+                        p[a] = (cube.origin[a] + g * scale) as f32;
+                    }
+                    positions.push(p);
+                    (positions.len() - 1) as u32
+                });
+                ring.push(idx);
+            }
+            match ring.len() {
+                3 => triangles.push([ring[0], ring[1], ring[2]]),
+                4 => {
+                    let d = |a: u32, b: u32| {
+                        let (p, q) = (positions[a as usize], positions[b as usize]);
+                        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>()
+                    };
+                    if d(ring[0], ring[2]) <= d(ring[1], ring[3]) {
+                        triangles.push([ring[0], ring[1], ring[2]]);
+                        triangles.push([ring[0], ring[2], ring[3]]);
+                    } else {
+                        triangles.push([ring[1], ring[2], ring[3]]);
+                        triangles.push([ring[1], ring[3], ring[0]]);
+                    }
+                }
+                n => {
+                    let mut centre = [0f32; 3];
+                    for &v in &ring {
+                        for a in 0..3 {
+                            centre[a] += positions[v as usize][a] / n as f32;
+                        }
+                    }
+                    positions.push(centre);
+                    let ci = (positions.len() - 1) as u32;
+                    for k in 0..n {
+                        triangles.push([ci, ring[k], ring[(k + 1) % n]]);
+                    }
+                }
+            }
+        }
+    }
+    (positions, triangles)
+}
+
+fn check_input(
+    positions: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    weights: Option<&[f32]>,
+    settings: &PoissonSettings,
+) -> Result<Cube, PoissonError> {
+    if positions.is_empty() {
+        return Err(PoissonError::NoPoints);
+    }
+    if normals.len() != positions.len() {
+        return Err(PoissonError::NormalCount { n_points: positions.len(), n_normals: normals.len() });
+    }
+    if let Some(i) = positions.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
+        return Err(PoissonError::NonFinitePosition { index: i });
+    }
+    if let Some(i) = normals.iter().position(|n| {
+        let len2 = n.iter().map(|&c| c as f64 * c as f64).sum::<f64>();
+        !(len2.is_finite() && len2 > 1e-20)
+    }) {
+        return Err(PoissonError::ZeroNormal { index: i });
+    }
+    if let Some(w) = weights {
+        if w.len() != positions.len() {
+            return Err(PoissonError::WeightCount { n_points: positions.len(), n_weights: w.len() });
+        }
+        if let Some(i) = w.iter().position(|&x| !(x.is_finite() && x > 0.0)) {
+            return Err(PoissonError::BadWeight { index: i });
+        }
+    }
+    if !(1..=16).contains(&settings.depth) {
+        return Err(PoissonError::Depth { depth: settings.depth });
+    }
+    let mut lo = [f64::MAX; 3];
+    let mut hi = [f64::MIN; 3];
+    for p in positions {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a] as f64);
+            hi[a] = hi[a].max(p[a] as f64);
+        }
+    }
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+    let magnitude = (0..3).map(|a| lo[a].abs().max(hi[a].abs())).fold(0.0, f64::max);
+    if extent <= 1e-6 * magnitude.max(1e-30) {
+        return Err(PoissonError::Coincident);
+    }
+    let side = extent * settings.scale;
+    let origin = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]) - 0.5 * side);
+    Ok(Cube { origin, side })
+}
+
+/// Bytes per finest-band slot: about a dozen f32 / bool arrays live at the finest level.
+const BYTES_PER_SLOT: u64 = 4 * 12;
+
+/// Refuses a run before allocating when the finest band alone would exceed the limit: the
+/// band is at least the blocks holding the samples, about doubled by splat kernels and halos.
+fn estimate_memory(n_sample_blocks: usize, settings: &PoissonSettings) -> Result<(), PoissonError> {
+    let needed = n_sample_blocks as u64 * BLOCK_NODES as u64 * BYTES_PER_SLOT * 2;
+    if needed > settings.max_memory_bytes {
+        return Err(PoissonError::Memory { depth: settings.depth, needed_bytes: needed, limit_bytes: settings.max_memory_bytes });
+    }
+    Ok(())
+}

@@ -91,6 +91,7 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> CacheError + '_ {
 pub struct Store {
     root: PathBuf,
     tmp_counter: AtomicU64,
+    blob_reads: AtomicU64,
 }
 
 /// Totals for `econ cache stats`.
@@ -121,7 +122,7 @@ impl Store {
             let p = root.join(sub);
             fs::create_dir_all(&p).map_err(io_err(&p))?;
         }
-        Ok(Store { root: root.to_path_buf(), tmp_counter: AtomicU64::new(0) })
+        Ok(Store { root: root.to_path_buf(), tmp_counter: AtomicU64::new(0), blob_reads: AtomicU64::new(0) })
     }
     pub fn root(&self) -> &Path {
         &self.root
@@ -164,7 +165,12 @@ impl Store {
         }
         self.write_atomic(&path, blob)
     }
+    /// How many blobs this store has read (a fully cached run reads none but its exports).
+    pub fn blob_reads(&self) -> u64 {
+        self.blob_reads.load(Ordering::Relaxed)
+    }
     pub fn read_blob(&self, digest: &Digest) -> Result<Vec<u8>, CacheError> {
+        self.blob_reads.fetch_add(1, Ordering::Relaxed);
         let path = self.blob_path(digest);
         let mut bytes = Vec::new();
         File::open(&path).and_then(|mut f| f.read_to_end(&mut bytes)).map_err(io_err(&path))?;

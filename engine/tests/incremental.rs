@@ -89,7 +89,9 @@ fn cold_run_executes_every_node_and_warm_run_none() {
     let mut cold = b.run(&[]);
     cold.sort();
     assert_eq!(cold, ["a", "b", "other", "round", "scaled", "sum"]);
+    let reads_before = b.store.blob_reads();
     assert!(b.run(&[]).is_empty());
+    assert_eq!(b.store.blob_reads(), reads_before, "a fully cached run reads no blobs");
 }
 
 #[test]

@@ -1,0 +1,129 @@
+//! Speed of BiNI on the four DiLiGenT objects (perspective, k 2) and of d-BiNI on the 512²
+//! synthetic case (ECON settings), end to end from decoded normals (domain numbering, IRLS,
+//! depth), as the reference times `bilateral_normal_integration()`. Run with
+//! `cargo bench -p econ-bini`; the official Python code is timed by `benches/reference_timing.py`.
+
+#[path = "../tests/support/mod.rs"]
+mod support;
+
+use std::sync::OnceLock;
+
+use econ_bini::{DbiniWeights, DepthPrior, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini};
+
+fn main() {
+    divan::main();
+}
+
+struct PerspectiveCase {
+    width: u32,
+    height: u32,
+    mask: Vec<bool>,
+    normals: Vec<[f64; 3]>,
+    intrinsics: (f64, f64, f64, f64),
+}
+
+fn diligent(object: &str) -> &'static PerspectiveCase {
+    static CASES: OnceLock<Vec<(String, PerspectiveCase)>> = OnceLock::new();
+    let cases = CASES.get_or_init(|| {
+        ["bear", "cat", "cow", "pot2"]
+            .iter()
+            .map(|o| {
+                let dir = support::data_dir().join("diligent").join(o);
+                let (width, height, normals) = support::read_normal_png(&dir.join("normal_map.png"));
+                let mask = support::read_mask_png(&dir.join("mask.png"));
+                let intrinsics = support::read_k(&dir.join("K.txt"));
+                (o.to_string(), PerspectiveCase { width, height, mask, normals, intrinsics })
+            })
+            .collect()
+    });
+    &cases.iter().find(|(o, _)| o == object).unwrap().1
+}
+
+fn run_diligent(case: &PerspectiveCase, preconditioner: Preconditioner) -> Vec<f64> {
+    let grid = PixelGrid::new(case.width, case.height, &case.mask);
+    let (fx, fy, cx, cy) = case.intrinsics;
+    let field =
+        NormalField::from_world(&grid, &grid.gather(&case.normals), Projection::Perspective { fx, fy, cx, cy }).unwrap();
+    let settings = IrlsSettings { preconditioner, ..IrlsSettings::default() };
+    let r = bini(&grid, &field, None, &settings, &mut |_, _, _| Ok(())).unwrap();
+    r.z.iter().map(|z| z.exp()).collect()
+}
+
+#[divan::bench(args = ["bear", "cat", "cow", "pot2"], sample_count = 5)]
+fn bini_diligent_multigrid(object: &str) -> Vec<f64> {
+    run_diligent(diligent(object), Preconditioner::Multigrid)
+}
+
+#[divan::bench(args = ["bear", "cat", "cow", "pot2"], sample_count = 3)]
+fn bini_diligent_jacobi(object: &str) -> Vec<f64> {
+    run_diligent(diligent(object), Preconditioner::Jacobi)
+}
+
+struct Synthetic {
+    mask: Vec<bool>,
+    grid: PixelGrid,
+    front: Vec<[f64; 3]>,
+    back: Vec<[f64; 3]>,
+    prior_front: DepthPrior,
+    prior_back: DepthPrior,
+}
+
+fn synthetic() -> &'static Synthetic {
+    static CASE: OnceLock<Synthetic> = OnceLock::new();
+    CASE.get_or_init(|| {
+        let dir = support::data_dir().join("dbini_synthetic");
+        let mask = support::read_mask_png(&dir.join("mask.png"));
+        let depth_mask = support::read_mask_png(&dir.join("depth_mask.png"));
+        let (w, h, nf) = support::read_normal_png(&dir.join("normal_front.png"));
+        let (_, _, nb) = support::read_normal_png(&dir.join("normal_back.png"));
+        let grid = PixelGrid::new(w, h, &mask);
+        let prior = |name: &str| {
+            let (_, d) = support::read_npy(&dir.join(name));
+            let valid = grid.gather(&depth_mask);
+            let value = grid.gather(&d).iter().zip(&valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect();
+            DepthPrior { value, valid }
+        };
+        Synthetic {
+            front: grid.gather(&nf),
+            back: grid.gather(&nb),
+            prior_front: prior("depth_front_prior.npy"),
+            prior_back: prior("depth_back_prior.npy"),
+            grid,
+            mask,
+        }
+    })
+}
+
+fn run_dbini(preconditioner: Preconditioner) -> Vec<f64> {
+    let s = synthetic();
+    let grid = PixelGrid::new(s.grid.width, s.grid.height, &s.mask);
+    let front = NormalField::from_world(&grid, &s.front, Projection::Orthographic).unwrap();
+    let back = NormalField::from_world(&grid, &s.back, Projection::Orthographic).unwrap();
+    let settings = IrlsSettings { k: 4.0, preconditioner, ..IrlsSettings::default() };
+    let r = dbini(&grid, &front, &back, &s.prior_front, &s.prior_back, &DbiniWeights::default(), &settings, &mut |_, _, _| {
+        Ok(())
+    })
+    .unwrap();
+    r.z
+}
+
+#[divan::bench(sample_count = 5)]
+fn dbini_synthetic_512_multigrid() -> Vec<f64> {
+    run_dbini(Preconditioner::Multigrid)
+}
+
+#[divan::bench(sample_count = 2)]
+fn dbini_synthetic_512_jacobi() -> Vec<f64> {
+    run_dbini(Preconditioner::Jacobi)
+}
+
+#[divan::bench(sample_count = 3)]
+fn bini_synthetic_512_front_and_back_multigrid() -> (Vec<f64>, Vec<f64>) {
+    let s = synthetic();
+    let settings = IrlsSettings { k: 4.0, ..IrlsSettings::default() };
+    let run = |n: &[[f64; 3]]| {
+        let field = NormalField::from_world(&s.grid, n, Projection::Orthographic).unwrap();
+        bini(&s.grid, &field, None, &settings, &mut |_, _, _| Ok(())).unwrap().z
+    };
+    (run(&s.front), run(&s.back))
+}

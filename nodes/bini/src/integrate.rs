@@ -1,0 +1,547 @@
+//! Bilateral normal integration (BiNI, Cao et al. 2022) and ECON's two-sided d-BiNI, as IRLS
+//! loops over the pixel-graph normal equations of `solver`.
+//!
+//! Frames: everything here is in BiNI's camera frame, pixel units: `nx` is the *up* component,
+//! `ny` the *right* component, `nz` points into the scene, and the unknown `z` is depth growing
+//! away from the camera (orthographic) or log-depth (perspective).
+
+use crate::grid::{NO_PIXEL, PixelGrid};
+use crate::solver::{
+    CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
+    SLOT_UP,
+};
+
+/// Errors of the integration algorithms.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum IntegrationError {
+    #[error("{0}")]
+    InvalidInput(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Per-pixel normal data in BiNI's camera frame (mask pixels in raster order).
+#[derive(Debug, Clone)]
+pub struct NormalField {
+    /// Up component.
+    pub nx: Vec<f64>,
+    /// Right component.
+    pub ny: Vec<f64>,
+    /// Effective ñz for the vertical (row) differences; `nz` when orthographic.
+    pub nz_vertical: Vec<f64>,
+    /// Effective ñz for the horizontal (column) differences; `nz` when orthographic.
+    pub nz_horizontal: Vec<f64>,
+}
+
+/// How pixels project.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Projection {
+    Orthographic,
+    /// OpenCV intrinsics in pixels (`cx` is a column, `cy` a row).
+    Perspective { fx: f64, fy: f64, cx: f64, cy: f64 },
+}
+
+impl NormalField {
+    /// Builds the field from world-frame normals (x right, y up, z toward the viewer) at the
+    /// mask pixels, checking that each is finite, near unit length and not perpendicular to
+    /// the viewing direction of its pixel.
+    pub fn from_world(
+        grid: &PixelGrid,
+        normal_in_world: &[[f64; 3]],
+        projection: Projection,
+    ) -> Result<Self, IntegrationError> {
+        let n = grid.n_pixels();
+        let mut field = NormalField {
+            nx: Vec::with_capacity(n),
+            ny: Vec::with_capacity(n),
+            nz_vertical: Vec::with_capacity(n),
+            nz_horizontal: Vec::with_capacity(n),
+        };
+        for (i, (&(row, col), n_w)) in grid.pixels.iter().zip(normal_in_world).enumerate() {
+            if !n_w.iter().all(|v| v.is_finite()) {
+                return Err(IntegrationError::InvalidInput(format!(
+                    "normal at pixel (row {row}, col {col}) is not finite: {n_w:?}"
+                )));
+            }
+            let length = (n_w[0] * n_w[0] + n_w[1] * n_w[1] + n_w[2] * n_w[2]).sqrt();
+            // 8-bit PNG quantisation moves |n| by < 1 %; far off unit length means the map is
+            // not a normal map (or the mask covers background).
+            if (length - 1.0).abs() > MAX_UNIT_LENGTH_DEVIATION {
+                return Err(IntegrationError::InvalidInput(format!(
+                    "normal at pixel (row {row}, col {col}) has length {length:.4}, expected 1 (±{MAX_UNIT_LENGTH_DEVIATION}); \
+                     is the mask covering background?"
+                )));
+            }
+            let (nx, ny, nz) = (n_w[1], n_w[0], -n_w[2]);
+            let (nzv, nzh) = match projection {
+                Projection::Orthographic => (nz, nz),
+                Projection::Perspective { fx, fy, cx, cy } => {
+                    let uu = cy - row as f64;
+                    let vv = col as f64 - cx;
+                    (uu * nx + vv * ny + fy * nz, uu * nx + vv * ny + fx * nz)
+                }
+            };
+            if nzv == 0.0 || nzh == 0.0 {
+                return Err(IntegrationError::InvalidInput(format!(
+                    "normal at pixel (row {row}, col {col}) is perpendicular to the viewing ray (n_z = 0); \
+                     such pixels carry no depth information, leave them out of the mask"
+                )));
+            }
+            let _ = i;
+            field.nx.push(nx);
+            field.ny.push(ny);
+            field.nz_vertical.push(nzv);
+            field.nz_horizontal.push(nzh);
+        }
+        Ok(field)
+    }
+}
+
+/// Largest accepted `| |n| − 1 |` of an input normal.
+pub const MAX_UNIT_LENGTH_DEVIATION: f64 = 0.1;
+
+/// Settings shared by BiNI and d-BiNI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IrlsSettings {
+    /// Bilateral sharpness k of `σ_k(x) = 1/(1 + exp(−k x))`.
+    pub k: f64,
+    pub max_iter: usize,
+    /// Stop when `|E − E_old| / E_old < tol`.
+    pub tol: f64,
+    /// CG stops at `‖r‖ ≤ cg_tol·‖b‖`.
+    pub cg_tol: f64,
+    pub cg_max_iter: usize,
+    pub preconditioner: Preconditioner,
+}
+
+impl Default for IrlsSettings {
+    fn default() -> Self {
+        IrlsSettings {
+            k: 2.0,
+            max_iter: 150,
+            tol: 1e-4,
+            cg_tol: 1e-3,
+            cg_max_iter: 5000,
+            preconditioner: Preconditioner::Multigrid,
+        }
+    }
+}
+
+/// A depth prior on a subset of the pixels, in the unknown's space (depth, or log-depth).
+#[derive(Debug, Clone)]
+pub struct DepthPrior {
+    pub value: Vec<f64>,
+    pub valid: Vec<bool>,
+}
+
+/// What an IRLS run produced.
+#[derive(Debug, Clone)]
+pub struct IrlsResult {
+    /// The unknown per pixel (for d-BiNI: front pixels then back pixels).
+    pub z: Vec<f64>,
+    /// Energy after each solve.
+    pub energies: Vec<f64>,
+    /// Total CG iterations over all solves.
+    pub cg_iterations: usize,
+}
+
+impl IrlsResult {
+    pub fn iterations(&self) -> usize {
+        self.energies.len()
+    }
+}
+
+/// Called after each IRLS iteration with (iteration, max_iter, energy); an error stops the run.
+pub type Monitor<'a> = &'a mut dyn FnMut(usize, usize, f64) -> Result<(), IntegrationError>;
+
+fn sigmoid(x: f64, k: f64) -> f64 {
+    1.0 / (1.0 + (-k * x).exp())
+}
+
+/// Per-side bilateral weights (wu for the up row, 1 − wu for the down row, wv for the right
+/// row, 1 − wv for the left row).
+struct SideWeights {
+    wu: Vec<f64>,
+    wv: Vec<f64>,
+}
+
+/// How weights treat pixels missing one neighbour of a pair.
+#[derive(Clone, Copy, PartialEq)]
+enum EdgeWeights {
+    /// BiNI: the sigmoid of the squared differences, with the missing one taken as 0.
+    Bini,
+    /// d-BiNI: 0.5 where an up or down (left or right) neighbour is missing.
+    HalfAtMaskEdge,
+}
+
+/// Updates the weights from `z` (this side's unknowns start at `offset`) and returns the
+/// bilateral energy `Σ w r²` with the new weights.
+fn update_weights(
+    grid: &PixelGrid,
+    field: &NormalField,
+    z: &[f64],
+    k: f64,
+    mode: EdgeWeights,
+    weights: &mut SideWeights,
+) -> f64 {
+    let mut energy = 0.0;
+    for i in 0..grid.n_pixels() {
+        let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
+        let zi = z[i];
+        let nzv = field.nz_vertical[i];
+        let nzh = field.nz_horizontal[i];
+        let a1 = if u != NO_PIXEL { nzv * (z[u as usize] - zi) } else { 0.0 };
+        let a2 = if d != NO_PIXEL { nzv * (zi - z[d as usize]) } else { 0.0 };
+        let a3 = if r != NO_PIXEL { nzh * (z[r as usize] - zi) } else { 0.0 };
+        let a4 = if l != NO_PIXEL { nzh * (zi - z[l as usize]) } else { 0.0 };
+        let mut wu = sigmoid(a2 * a2 - a1 * a1, k);
+        let mut wv = sigmoid(a4 * a4 - a3 * a3, k);
+        if mode == EdgeWeights::HalfAtMaskEdge {
+            if u == NO_PIXEL || d == NO_PIXEL {
+                wu = 0.5;
+            }
+            if l == NO_PIXEL || r == NO_PIXEL {
+                wv = 0.5;
+            }
+        }
+        let (nx, ny) = (field.nx[i], field.ny[i]);
+        let (r1, r2, r3, r4) = (a1 + nx, a2 + nx, a3 + ny, a4 + ny);
+        energy += wu * r1 * r1 + (1.0 - wu) * r2 * r2 + wv * r3 * r3 + (1.0 - wv) * r4 * r4;
+        weights.wu[i] = wu;
+        weights.wv[i] = wv;
+    }
+    energy
+}
+
+/// Writes this side's `AᵀWA` edge weights into `op` (nodes `offset..offset + n`) and `AᵀWb`
+/// into `rhs`. Zeroes the side's weights first; leaves `shift` alone.
+fn assemble_side(
+    grid: &PixelGrid,
+    field: &NormalField,
+    weights: &SideWeights,
+    offset: usize,
+    op: &mut Laplacian,
+    rhs: &mut [f64],
+) {
+    let n = grid.n_pixels();
+    for i in 0..n {
+        let w = &mut op.weight[offset + i];
+        for s in [SLOT_UP, SLOT_DOWN, SLOT_LEFT, SLOT_RIGHT] {
+            w[s] = 0.0;
+        }
+        rhs[offset + i] = 0.0;
+    }
+    for i in 0..n {
+        let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
+        let (nx, ny) = (field.nx[i], field.ny[i]);
+        let nzv = field.nz_vertical[i];
+        let nzh = field.nz_horizontal[i];
+        let (wu, wv) = (weights.wu[i], weights.wv[i]);
+        let gi = offset + i;
+        // Row "up": nzv (z_up − z_i) ≈ −nx, weight wu.
+        if u != NO_PIXEL {
+            let gj = offset + u as usize;
+            let c = wu * nzv * nzv;
+            op.weight[gi][SLOT_UP] += c;
+            op.weight[gj][SLOT_DOWN] += c;
+            let t = wu * nzv * nx;
+            rhs[gj] -= t;
+            rhs[gi] += t;
+        }
+        // Row "down": nzv (z_i − z_down) ≈ −nx, weight 1 − wu.
+        if d != NO_PIXEL {
+            let gj = offset + d as usize;
+            let c = (1.0 - wu) * nzv * nzv;
+            op.weight[gi][SLOT_DOWN] += c;
+            op.weight[gj][SLOT_UP] += c;
+            let t = (1.0 - wu) * nzv * nx;
+            rhs[gi] -= t;
+            rhs[gj] += t;
+        }
+        // Row "right": nzh (z_right − z_i) ≈ −ny, weight wv.
+        if r != NO_PIXEL {
+            let gj = offset + r as usize;
+            let c = wv * nzh * nzh;
+            op.weight[gi][SLOT_RIGHT] += c;
+            op.weight[gj][SLOT_LEFT] += c;
+            let t = wv * nzh * ny;
+            rhs[gj] -= t;
+            rhs[gi] += t;
+        }
+        // Row "left": nzh (z_i − z_left) ≈ −ny, weight 1 − wv.
+        if l != NO_PIXEL {
+            let gj = offset + l as usize;
+            let c = (1.0 - wv) * nzh * nzh;
+            op.weight[gi][SLOT_LEFT] += c;
+            op.weight[gj][SLOT_RIGHT] += c;
+            let t = (1.0 - wv) * nzh * ny;
+            rhs[gi] -= t;
+            rhs[gj] += t;
+        }
+    }
+}
+
+/// The operator's neighbour structure for `n_layers` copies of the grid (layer partners linked
+/// where `partner_link` is true), and the node coordinates for the multigrid.
+fn structure(grid: &PixelGrid, n_layers: usize, partner_link: Option<&[bool]>) -> (Laplacian, Vec<NodeCoord>) {
+    let n = grid.n_pixels();
+    let total = n * n_layers;
+    let mut nbr = Vec::with_capacity(total);
+    let mut coords = Vec::with_capacity(total);
+    for layer in 0..n_layers {
+        let offset = layer * n;
+        for i in 0..n {
+            let me = (offset + i) as u32;
+            let pick = |j: u32| if j == NO_PIXEL { me } else { offset as u32 + j };
+            let mut s = [me; N_SLOTS];
+            s[SLOT_UP] = pick(grid.up[i]);
+            s[SLOT_DOWN] = pick(grid.down[i]);
+            s[SLOT_LEFT] = pick(grid.left[i]);
+            s[SLOT_RIGHT] = pick(grid.right[i]);
+            if let Some(link) = partner_link
+                && link[i]
+            {
+                s[SLOT_PARTNER] = ((1 - layer) * n + i) as u32;
+            }
+            nbr.push(s);
+            let (row, col) = grid.pixels[i];
+            coords.push(NodeCoord { layer: layer as u8, row, col });
+        }
+    }
+    let op = Laplacian { nbr, weight: vec![[0.0; N_SLOTS]; total], shift: vec![0.0; total], diag: vec![0.0; total] };
+    (op, coords)
+}
+
+fn check_domain(grid: &PixelGrid) -> Result<(), IntegrationError> {
+    if grid.n_pixels() == 0 {
+        return Err(IntegrationError::InvalidInput("the mask is empty: nothing to integrate".into()));
+    }
+    if grid.n_links() == 0 {
+        return Err(IntegrationError::InvalidInput(format!(
+            "the mask has {} pixel(s) and no two are 4-neighbours: integration needs connected pixels",
+            grid.n_pixels()
+        )));
+    }
+    Ok(())
+}
+
+fn check_settings(s: &IrlsSettings) -> Result<(), IntegrationError> {
+    let bad = |m: &str| Err(IntegrationError::InvalidInput(m.into()));
+    if !(s.k.is_finite() && s.k >= 0.0) {
+        return bad("k must be finite and ≥ 0");
+    }
+    if s.max_iter == 0 {
+        return bad("max_iter must be ≥ 1");
+    }
+    if !(s.tol.is_finite() && s.tol >= 0.0) || !(s.cg_tol.is_finite() && s.cg_tol > 0.0) {
+        return bad("tol must be finite and ≥ 0, cg_tol finite and > 0");
+    }
+    Ok(())
+}
+
+/// Mean of `prior − z` over the valid prior pixels (0 when there are none).
+fn prior_offset(prior: &DepthPrior, z: &[f64]) -> f64 {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for ((&p, &v), &zi) in prior.value.iter().zip(&prior.valid).zip(z) {
+        if v {
+            sum += p - zi;
+            count += 1;
+        }
+    }
+    if count == 0 { 0.0 } else { sum / count as f64 }
+}
+
+/// BiNI on one normal map, optionally fused with a depth prior of weight `lambda_prior`
+/// (the official code's `depth_map`/`lambda1`): before each solve `z` is shifted to the prior's
+/// mean and `λ M` / `λ M z_prior` are added to the system. The energy excludes the prior term,
+/// as the reference does.
+pub fn bini(
+    grid: &PixelGrid,
+    field: &NormalField,
+    prior: Option<(&DepthPrior, f64)>,
+    settings: &IrlsSettings,
+    monitor: Monitor<'_>,
+) -> Result<IrlsResult, IntegrationError> {
+    check_domain(grid)?;
+    check_settings(settings)?;
+    let n = grid.n_pixels();
+    if let Some((p, lambda)) = prior {
+        if p.value.len() != n || p.valid.len() != n {
+            return Err(IntegrationError::InvalidInput("depth prior does not cover the mask pixels".into()));
+        }
+        if !(lambda.is_finite() && lambda >= 0.0) {
+            return Err(IntegrationError::InvalidInput("prior weight must be finite and ≥ 0".into()));
+        }
+    }
+    let (mut op, coords) = structure(grid, 1, None);
+    let mut rhs = vec![0.0; n];
+    let mut weights = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
+    let mut z = vec![0.0; n];
+    let mut energy: f64 = field.nx.iter().zip(&field.ny).map(|(x, y)| x * x + y * y).sum();
+    if let Some((p, lambda)) = prior {
+        for i in 0..n {
+            if p.valid[i] {
+                op.shift[i] = lambda;
+            }
+        }
+    }
+    let mut solver: Option<CgSolver> = None;
+    let mut energies = Vec::new();
+    let mut cg_iterations = 0;
+    for iteration in 0..settings.max_iter {
+        assemble_side(grid, field, &weights, 0, &mut op, &mut rhs);
+        if let Some((p, lambda)) = prior {
+            for i in 0..n {
+                if p.valid[i] {
+                    rhs[i] += lambda * p.value[i];
+                }
+            }
+            let offset = prior_offset(p, &z);
+            z.iter_mut().for_each(|v| *v += offset);
+        }
+        op.update_diag();
+        let solver = match &mut solver {
+            Some(s) => {
+                s.update(&op);
+                s
+            }
+            None => solver.insert(CgSolver::new(&op, &coords, settings.preconditioner)),
+        };
+        cg_iterations += solver.solve(&op, &rhs, &mut z, settings.cg_tol, settings.cg_max_iter).iterations;
+        let energy_old = energy;
+        energy = update_weights(grid, field, &z, settings.k, EdgeWeights::Bini, &mut weights);
+        energies.push(energy);
+        monitor(iteration + 1, settings.max_iter, energy)?;
+        if !energy.is_finite() {
+            return Err(IntegrationError::InvalidInput("the energy became non-finite; check the normals".into()));
+        }
+        if ((energy - energy_old) / energy_old).abs() < settings.tol {
+            break;
+        }
+    }
+    Ok(IrlsResult { z, energies, cg_iterations })
+}
+
+/// Weights of ECON's d-BiNI energy terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DbiniWeights {
+    /// λ_d: depth prior (front and back alike, as ECON passes it).
+    pub lambda_depth: f64,
+    /// λ_s (ECON's `boundary_consist`): front/back agreement on the silhouette ∂Ω.
+    pub lambda_silhouette: f64,
+    /// λ_nB: back normal term, in the energy only (as the reference).
+    pub lambda_back_normal: f64,
+}
+
+impl Default for DbiniWeights {
+    fn default() -> Self {
+        DbiniWeights { lambda_depth: 1e-4, lambda_silhouette: 1e-6, lambda_back_normal: 1.0 }
+    }
+}
+
+/// ECON's d-BiNI: front and back depths solved jointly with a depth prior on `prior_front`/
+/// `prior_back` and the silhouette term on ∂Ω. Both normal fields share `grid` and must be
+/// orthographic (pixel units, depth growing away from the front camera). Returns `z` as front
+/// pixels followed by back pixels.
+pub fn dbini(
+    grid: &PixelGrid,
+    front: &NormalField,
+    back: &NormalField,
+    prior_front: &DepthPrior,
+    prior_back: &DepthPrior,
+    lambdas: &DbiniWeights,
+    settings: &IrlsSettings,
+    monitor: Monitor<'_>,
+) -> Result<IrlsResult, IntegrationError> {
+    check_domain(grid)?;
+    check_settings(settings)?;
+    let n = grid.n_pixels();
+    for p in [prior_front, prior_back] {
+        if p.value.len() != n || p.valid.len() != n {
+            return Err(IntegrationError::InvalidInput("depth prior does not cover the mask pixels".into()));
+        }
+    }
+    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal } = *lambdas;
+    for (name, v) in [("λ_d", lambda_depth), ("λ_s", lambda_silhouette), ("λ_nB", lambda_back_normal)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(IntegrationError::InvalidInput(format!("{name} must be finite and ≥ 0")));
+        }
+    }
+    let boundary = grid.boundary();
+    let (mut op, coords) = structure(grid, 2, Some(&boundary));
+    for i in 0..n {
+        if boundary[i] {
+            op.weight[i][SLOT_PARTNER] = lambda_silhouette;
+            op.weight[n + i][SLOT_PARTNER] = lambda_silhouette;
+        }
+        if prior_front.valid[i] {
+            op.shift[i] = lambda_depth;
+        }
+        if prior_back.valid[i] {
+            op.shift[n + i] = lambda_depth;
+        }
+    }
+    let mut rhs = vec![0.0; 2 * n];
+    let mut w_front = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
+    let mut w_back = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
+    let mut z = vec![0.0; 2 * n];
+    let extra_energy = |z: &[f64]| {
+        let mut e = 0.0;
+        for i in 0..n {
+            if prior_front.valid[i] {
+                e += lambda_depth * (z[i] - prior_front.value[i]).powi(2);
+            }
+            if prior_back.valid[i] {
+                e += lambda_depth * (z[n + i] - prior_back.value[i]).powi(2);
+            }
+            if boundary[i] {
+                e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
+            }
+        }
+        e
+    };
+    let half_b = |f: &NormalField| 0.5 * f.nx.iter().zip(&f.ny).map(|(x, y)| 2.0 * (x * x + y * y)).sum::<f64>();
+    let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z);
+    let mut solver: Option<CgSolver> = None;
+    let mut energies = Vec::new();
+    let mut cg_iterations = 0;
+    for iteration in 0..settings.max_iter {
+        assemble_side(grid, front, &w_front, 0, &mut op, &mut rhs);
+        assemble_side(grid, back, &w_back, n, &mut op, &mut rhs);
+        for i in 0..n {
+            if prior_front.valid[i] {
+                rhs[i] += lambda_depth * prior_front.value[i];
+            }
+            if prior_back.valid[i] {
+                rhs[n + i] += lambda_depth * prior_back.value[i];
+            }
+        }
+        let (z_front, z_back) = z.split_at_mut(n);
+        let offset_front = prior_offset(prior_front, z_front);
+        z_front.iter_mut().for_each(|v| *v += offset_front);
+        let offset_back = prior_offset(prior_back, z_back);
+        z_back.iter_mut().for_each(|v| *v += offset_back);
+        op.update_diag();
+        let solver = match &mut solver {
+            Some(s) => {
+                s.update(&op);
+                s
+            }
+            None => solver.insert(CgSolver::new(&op, &coords, settings.preconditioner)),
+        };
+        cg_iterations += solver.solve(&op, &rhs, &mut z, settings.cg_tol, settings.cg_max_iter).iterations;
+        let energy_old = energy;
+        let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);
+        let e_back = update_weights(grid, back, &z[n..], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_back);
+        energy = e_front + lambda_back_normal * e_back + extra_energy(&z);
+        energies.push(energy);
+        monitor(iteration + 1, settings.max_iter, energy)?;
+        if !energy.is_finite() {
+            return Err(IntegrationError::InvalidInput("the energy became non-finite; check the normals".into()));
+        }
+        if ((energy - energy_old) / energy_old).abs() < settings.tol {
+            break;
+        }
+    }
+    Ok(IrlsResult { z, energies, cg_iterations })
+}

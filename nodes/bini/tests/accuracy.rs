@@ -1,0 +1,232 @@
+//! Accuracy against the official BiNI code's and ECON's d-BiNI's reference numbers on the
+//! shared data (bini.md §4–5, data/README.md), and against analytic surfaces.
+
+mod support;
+
+use econ_bini::{
+    DbiniWeights, DepthPrior, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini,
+};
+
+fn no_monitor() -> impl FnMut(usize, usize, f64) -> Result<(), econ_bini::IntegrationError> {
+    |_, _, _| Ok(())
+}
+
+/// Per-side offset-free and absolute errors, pooled (bini.md §5.2).
+struct Errors {
+    mae_abs: f64,
+    rmse_abs: f64,
+    mae_free: f64,
+    rmse_free: f64,
+}
+
+fn pooled_errors(sides: &[(&[f64], &[f64], f64)]) -> Errors {
+    let (mut a1, mut a2, mut f1, mut f2, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(est, gt, abs_offset) in sides {
+        let free_offset = gt.iter().zip(est).map(|(g, e)| g - e).sum::<f64>() / est.len() as f64;
+        for (e, g) in est.iter().zip(gt) {
+            let a = (e + abs_offset - g).abs();
+            let f = (e + free_offset - g).abs();
+            a1 += a;
+            a2 += a * a;
+            f1 += f;
+            f2 += f * f;
+            n += 1.0;
+        }
+    }
+    Errors { mae_abs: a1 / n, rmse_abs: (a2 / n).sqrt(), mae_free: f1 / n, rmse_free: (f2 / n).sqrt() }
+}
+
+struct Synthetic {
+    grid: PixelGrid,
+    front: NormalField,
+    back: NormalField,
+    prior_front: DepthPrior,
+    prior_back: DepthPrior,
+    gt_front: Vec<f64>,
+    gt_back: Vec<f64>,
+}
+
+fn synthetic(noisy: bool) -> Synthetic {
+    let dir = support::data_dir().join("dbini_synthetic");
+    let normals_dir = if noisy { dir.join("noisy") } else { dir.clone() };
+    let mask = support::read_mask_png(&dir.join("mask.png"));
+    let depth_mask = support::read_mask_png(&dir.join("depth_mask.png"));
+    let (w, h, nf) = support::read_normal_png(&normals_dir.join("normal_front.png"));
+    let (_, _, nb) = support::read_normal_png(&normals_dir.join("normal_back.png"));
+    let grid = PixelGrid::new(w, h, &mask);
+    let front = NormalField::from_world(&grid, &grid.gather(&nf), Projection::Orthographic).unwrap();
+    let back = NormalField::from_world(&grid, &grid.gather(&nb), Projection::Orthographic).unwrap();
+    let prior = |name: &str| {
+        let (_, d) = support::read_npy(&dir.join(name));
+        let valid: Vec<bool> = grid.gather(&depth_mask);
+        let value = grid.gather(&d).iter().zip(&valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect();
+        DepthPrior { value, valid }
+    };
+    let gt = |name: &str| grid.gather(&support::read_npy(&dir.join(name)).1);
+    Synthetic {
+        prior_front: prior("depth_front_prior.npy"),
+        prior_back: prior("depth_back_prior.npy"),
+        gt_front: gt("depth_front_gt.npy"),
+        gt_back: gt("depth_back_gt.npy"),
+        grid,
+        front,
+        back,
+    }
+}
+
+fn econ_settings() -> IrlsSettings {
+    IrlsSettings { k: 4.0, ..IrlsSettings::default() }
+}
+
+#[test]
+fn dbini_on_the_synthetic_case_meets_the_reference_errors_with_gt_normals() {
+    let s = synthetic(false);
+    let r = dbini(
+        &s.grid,
+        &s.front,
+        &s.back,
+        &s.prior_front,
+        &s.prior_back,
+        &DbiniWeights::default(),
+        &econ_settings(),
+        &mut no_monitor(),
+    )
+    .unwrap();
+    let n = s.grid.n_pixels();
+    let e = pooled_errors(&[(&r.z[..n], &s.gt_front, 0.0), (&r.z[n..], &s.gt_back, 0.0)]);
+    eprintln!(
+        "d-BiNI: {} IRLS, {} CG, MAE/RMSE abs {:.3}/{:.3}, offset-free {:.3}/{:.3}",
+        r.iterations(),
+        r.cg_iterations,
+        e.mae_abs,
+        e.rmse_abs,
+        e.mae_free,
+        e.rmse_free
+    );
+    // Issue 4 acceptance: offset-free MAE ≤ 0.50 px, absolute MAE ≤ 3.95 px (reference 0.476 / 3.856).
+    assert!(e.mae_free <= 0.50, "offset-free MAE {}", e.mae_free);
+    assert!(e.mae_abs <= 3.95, "absolute MAE {}", e.mae_abs);
+}
+
+#[test]
+fn dbini_on_noisy_normals_meets_the_reference_shape_error() {
+    let s = synthetic(true);
+    let r = dbini(
+        &s.grid,
+        &s.front,
+        &s.back,
+        &s.prior_front,
+        &s.prior_back,
+        &DbiniWeights::default(),
+        &econ_settings(),
+        &mut no_monitor(),
+    )
+    .unwrap();
+    let n = s.grid.n_pixels();
+    let e = pooled_errors(&[(&r.z[..n], &s.gt_front, 0.0), (&r.z[n..], &s.gt_back, 0.0)]);
+    eprintln!("d-BiNI noisy: {} IRLS, offset-free MAE {:.3}, abs MAE {:.3}", r.iterations(), e.mae_free, e.mae_abs);
+    // Issue 4 acceptance: offset-free MAE ≤ 1.25 px on noisy/ (reference 1.194).
+    assert!(e.mae_free <= 1.25, "offset-free MAE {}", e.mae_free);
+}
+
+#[test]
+fn bini_on_the_synthetic_case_matches_the_reference_row_within_five_percent() {
+    let s = synthetic(false);
+    let mut sides = Vec::new();
+    for (field, prior, gt) in [(&s.front, &s.prior_front, &s.gt_front), (&s.back, &s.prior_back, &s.gt_back)] {
+        let r = bini(&s.grid, field, None, &econ_settings(), &mut no_monitor()).unwrap();
+        // Offset snapped to the prior mean over depth_mask (the reference's "prior" convention).
+        let (mut sum, mut count) = (0.0, 0.0);
+        for i in 0..s.grid.n_pixels() {
+            if prior.valid[i] {
+                sum += prior.value[i] - r.z[i];
+                count += 1.0;
+            }
+        }
+        sides.push((r.z, gt.clone(), sum / count));
+    }
+    let e = pooled_errors(&sides.iter().map(|(z, g, o)| (&z[..], &g[..], *o)).collect::<Vec<_>>());
+    eprintln!("BiNI F+B: abs {:.3}/{:.3}, offset-free {:.3}/{:.3}", e.mae_abs, e.rmse_abs, e.mae_free, e.rmse_free);
+    // Reference row (dbini_synthetic/README.md): 3.830 / 3.988 absolute, 0.519 / 1.109 offset-free; 5 % (issue 4).
+    for (got, want) in [(e.mae_abs, 3.830), (e.rmse_abs, 3.988), (e.mae_free, 0.519), (e.rmse_free, 1.109)] {
+        assert!((got - want).abs() <= 0.05 * want, "{got} vs reference {want}");
+    }
+}
+
+#[test]
+fn bini_on_diligent_cow_matches_the_official_made_within_one_percent() {
+    let dir = support::data_dir().join("diligent/cow");
+    let (w, h, normals) = support::read_normal_png(&dir.join("normal_map.png"));
+    let mask = support::read_mask_png(&dir.join("mask.png"));
+    let (fx, fy, cx, cy) = support::read_k(&dir.join("K.txt"));
+    let (_, gt) = support::read_npz_member(&dir.join("depth_gt.npz"), "depth_gt");
+    let grid = PixelGrid::new(w, h, &mask);
+    // 25,776 px (bini.md §4.1).
+    assert_eq!(grid.n_pixels(), 25_776);
+    let field =
+        NormalField::from_world(&grid, &grid.gather(&normals), Projection::Perspective { fx, fy, cx, cy }).unwrap();
+    let r = bini(&grid, &field, None, &IrlsSettings::default(), &mut no_monitor()).unwrap();
+    let depth: Vec<f64> = r.z.iter().map(|z| z.exp()).collect();
+    let est = grid.to_image(&depth);
+    let gt_masked: Vec<f64> = gt.iter().zip(&mask).map(|(&g, &m)| if m { g } else { f64::NAN }).collect();
+    let made = support::made_median_scaled(&est, &gt_masked);
+    // Official code: 0.058 mm (data/README.md); the issue allows 1 %.
+    assert!((made - 0.058).abs() <= 0.01 * 0.058 + 5e-4, "MADE {made} mm");
+}
+
+#[test]
+fn multigrid_and_jacobi_cg_converge_to_the_same_plane_from_exact_normals() {
+    // Plane depth z = 0.3·row − 0.2·col (px): unit normal in BiNI's camera frame is
+    // (−∂z/∂up, −∂z/∂right, 1)/‖·‖ with up = −row, so n = (0.3, 0.2, 1)/‖·‖ ... in world frame
+    // (x right, y up, z toward the viewer): (ny, nx, −nz).
+    let (w, h) = (40u32, 30u32);
+    let mask: Vec<bool> = (0..w * h).map(|i| (i % w) > 2 || (i / w) > 5).collect();
+    let grid = PixelGrid::new(w, h, &mask);
+    let (gu, gr) = (0.3f64, -0.2f64); // dz/drow, dz/dcol
+    // BiNI rows: nz (z_up − z_i) = −nx → nx = −nz·(z_up − z_i) = nz·gu; likewise ny = −nz·gr.
+    let norm = (gu * gu + gr * gr + 1.0).sqrt();
+    let (nx, ny, nz) = (gu / norm, -gr / norm, 1.0 / norm);
+    let world = vec![[ny, nx, -nz]; grid.n_pixels()];
+    let field = NormalField::from_world(&grid, &world, Projection::Orthographic).unwrap();
+    for preconditioner in [Preconditioner::Jacobi, Preconditioner::Multigrid] {
+        let settings = IrlsSettings { preconditioner, cg_tol: 1e-10, ..IrlsSettings::default() };
+        let r = bini(&grid, &field, None, &settings, &mut no_monitor()).unwrap();
+        let exact: Vec<f64> = grid.pixels.iter().map(|&(row, col)| gu * row as f64 + gr * col as f64).collect();
+        let offset = exact.iter().zip(&r.z).map(|(e, z)| e - z).sum::<f64>() / exact.len() as f64;
+        let max_err = exact.iter().zip(&r.z).map(|(e, z)| (z + offset - e).abs()).fold(0.0, f64::max);
+        // Exact normals of a plane are integrated exactly; 1e-6 px leaves room for CG at 1e-10.
+        assert!(max_err < 1e-6, "{preconditioner:?}: max error {max_err}");
+    }
+}
+
+#[test]
+fn a_sphere_cap_integrates_to_its_analytic_depth_orthographically() {
+    // Sphere of radius 60 px seen from the front, cap of radius 45 px: depth d = −sqrt(R² − ρ²),
+    // normals toward the viewer. Discretisation error of one-sided differences is O(h·|z''|).
+    let (w, h, radius, cap) = (128u32, 128u32, 60.0f64, 45.0f64);
+    let (c_row, c_col) = (64.0, 64.0);
+    let mut mask = vec![false; (w * h) as usize];
+    let mut normals = vec![[0.0; 3]; (w * h) as usize];
+    let mut depth = vec![f64::NAN; (w * h) as usize];
+    for row in 0..h {
+        for col in 0..w {
+            let (y, x) = (c_row - row as f64, col as f64 - c_col); // y up, x right
+            let rho2 = x * x + y * y;
+            if rho2 <= cap * cap {
+                let zt = (radius * radius - rho2).sqrt(); // height toward the viewer
+                let i = (row * w + col) as usize;
+                mask[i] = true;
+                normals[i] = [x / radius, y / radius, zt / radius];
+                depth[i] = -zt;
+            }
+        }
+    }
+    let grid = PixelGrid::new(w, h, &mask);
+    let field = NormalField::from_world(&grid, &grid.gather(&normals), Projection::Orthographic).unwrap();
+    let r = bini(&grid, &field, None, &IrlsSettings::default(), &mut no_monitor()).unwrap();
+    let exact = grid.gather(&depth);
+    let offset = exact.iter().zip(&r.z).map(|(e, z)| e - z).sum::<f64>() / exact.len() as f64;
+    let mae = exact.iter().zip(&r.z).map(|(e, z)| (z + offset - e).abs()).sum::<f64>() / exact.len() as f64;
+    // Depth spans 20 px; a smooth cap has no discontinuities, so BiNI should be within 0.1 px on average.
+    assert!(mae < 0.1, "MAE {mae} px");
+}

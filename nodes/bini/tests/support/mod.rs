@@ -1,0 +1,77 @@
+//! Test-data readers for the shared data sets (PNG normal maps and masks as the reference
+//! decodes them, `.npy`, and `.npz` GT depths).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+pub fn data_dir() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"))
+}
+
+/// (width, height, world-frame normals per grid cell) decoded as `v/max·2 − 1`, no renormalisation.
+pub fn read_normal_png(path: &Path) -> (u32, u32, Vec<[f64; 3]>) {
+    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (w, h) = (img.width(), img.height());
+    let normals = match img {
+        image::DynamicImage::ImageRgb16(buf) => {
+            buf.pixels().map(|p| p.0.map(|v| v as f64 / 65535.0 * 2.0 - 1.0)).collect()
+        }
+        image::DynamicImage::ImageRgba16(buf) => {
+            buf.pixels().map(|p| [0, 1, 2].map(|c| p.0[c] as f64 / 65535.0 * 2.0 - 1.0)).collect()
+        }
+        other => other.to_rgb8().pixels().map(|p| p.0.map(|v| v as f64 / 255.0 * 2.0 - 1.0)).collect(),
+    };
+    (w, h, normals)
+}
+
+pub fn read_mask_png(path: &Path) -> Vec<bool> {
+    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    img.to_luma16().pixels().map(|p| p.0[0] > 0).collect()
+}
+
+pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    let data = match npy.dtype() {
+        npyz::DType::Plain(t) if t.size_field() == 8 => npy.into_vec::<f64>().unwrap(),
+        _ => npy.into_vec::<f32>().unwrap().into_iter().map(|v| v as f64).collect(),
+    };
+    (shape, data)
+}
+
+/// Reads member `name`.npy of an `.npz`.
+pub fn read_npz_member(path: &Path, name: &str) -> (Vec<u64>, Vec<f64>) {
+    use std::io::Read;
+    let file = std::fs::File::open(path).unwrap();
+    let mut zip = zip::ZipArchive::new(file).unwrap();
+    let mut member = zip.by_name(&format!("{name}.npy")).unwrap();
+    let mut bytes = Vec::new();
+    member.read_to_end(&mut bytes).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    let data = match npy.dtype() {
+        npyz::DType::Plain(t) if t.size_field() == 8 => npy.into_vec::<f64>().unwrap(),
+        _ => npy.into_vec::<f32>().unwrap().into_iter().map(|v| v as f64).collect(),
+    };
+    (shape, data)
+}
+
+/// OpenCV K.txt → (fx, fy, cx, cy).
+pub fn read_k(path: &Path) -> (f64, f64, f64, f64) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let v: Vec<f64> = text.split_whitespace().map(|t| t.parse().unwrap()).collect();
+    (v[0], v[4], v[2], v[5])
+}
+
+/// MADE in mm after median-scale alignment `s = nanmedian(gt/est)` over the mask (data/README.md).
+pub fn made_median_scaled(est: &[f64], gt: &[f64]) -> f64 {
+    let mut ratios: Vec<f64> =
+        est.iter().zip(gt).filter(|(e, g)| e.is_finite() && g.is_finite()).map(|(e, g)| g / e).collect();
+    ratios.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let m = ratios.len();
+    let s = if m % 2 == 1 { ratios[m / 2] } else { 0.5 * (ratios[m / 2 - 1] + ratios[m / 2]) };
+    let errs: Vec<f64> =
+        est.iter().zip(gt).filter(|(e, g)| e.is_finite() && g.is_finite()).map(|(e, g)| (s * e - g).abs()).collect();
+    errs.iter().sum::<f64>() / errs.len() as f64
+}

@@ -122,7 +122,7 @@ impl Default for IrlsSettings {
             tol: 1e-4,
             cg_tol: 1e-3,
             cg_max_iter: 5000,
-            preconditioner: Preconditioner::Multigrid,
+            preconditioner: Preconditioner::Jacobi,
         }
     }
 }

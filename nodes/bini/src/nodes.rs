@@ -133,8 +133,9 @@ econ_engine::params! {
         cg_max_iter: usize = 5000,
         /// Weight λ of the optional depth prior (BiNI's depth-normal fusion).
         lambda_prior: f64 = 1e-4,
-        /// CG preconditioner: "multigrid" (fast) or "jacobi" (the reference's).
-        preconditioner: Preconditioner = Preconditioner::Multigrid,
+        /// CG preconditioner: "jacobi" (the reference's; reproduces its IRLS trajectory and MADE exactly) or
+        /// "multigrid" (fewer CG steps, lower final energy, but a different result on DiLiGenT: see README).
+        preconditioner: Preconditioner = Preconditioner::Jacobi,
         /// Orthographic output units: "px" (depth away from the camera in pixels) or "world" (world Z, width/2 px per unit).
         units: Units = Units::Px,
         /// Faces with |n̂_z| at or below this are dropped from the mesh (0 keeps all, as the official BiNI).

@@ -74,8 +74,9 @@ fn synthetic(noisy: bool) -> Synthetic {
     }
 }
 
+/// ECON's settings; d-BiNI runs with the multigrid preconditioner (its acceptance is on errors).
 fn econ_settings() -> IrlsSettings {
-    IrlsSettings { k: 4.0, ..IrlsSettings::default() }
+    IrlsSettings { k: 4.0, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() }
 }
 
 #[test]
@@ -134,7 +135,8 @@ fn bini_on_the_synthetic_case_matches_the_reference_row_within_five_percent() {
     let s = synthetic(false);
     let mut sides = Vec::new();
     for (field, prior, gt) in [(&s.front, &s.prior_front, &s.gt_front), (&s.back, &s.prior_back, &s.gt_back)] {
-        let r = bini(&s.grid, field, None, &econ_settings(), &mut no_monitor()).unwrap();
+        let settings = IrlsSettings { k: 4.0, ..IrlsSettings::default() };
+        let r = bini(&s.grid, field, None, &settings, &mut no_monitor()).unwrap();
         // Offset snapped to the prior mean over depth_mask (the reference's "prior" convention).
         let (mut sum, mut count) = (0.0, 0.0);
         for i in 0..s.grid.n_pixels() {
@@ -170,8 +172,10 @@ fn bini_on_diligent_cow_matches_the_official_made_within_one_percent() {
     let est = grid.to_image(&depth);
     let gt_masked: Vec<f64> = gt.iter().zip(&mask).map(|(&g, &m)| if m { g } else { f64::NAN }).collect();
     let made = support::made_median_scaled(&est, &gt_masked);
-    // Official code: 0.058 mm (data/README.md); the issue allows 1 %.
-    assert!((made - 0.058).abs() <= 0.01 * 0.058 + 5e-4, "MADE {made} mm");
+    // Official code: 0.058 mm (data/README.md, 3 decimals; 0.0578 with more); the issue allows 1 %.
+    // The Jacobi-PCG default follows the reference's trajectory: 16 IRLS iterations, 2,397 CG steps.
+    assert!((made - 0.0578).abs() <= 0.01 * 0.0578, "MADE {made} mm");
+    assert_eq!((r.iterations(), r.cg_iterations), (16, 2397));
 }
 
 #[test]

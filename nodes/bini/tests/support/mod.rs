@@ -31,13 +31,7 @@ pub fn read_mask_png(path: &Path) -> Vec<bool> {
 
 pub fn read_npy(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let bytes = std::fs::read(path).unwrap();
-    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    let data = match npy.dtype() {
-        npyz::DType::Plain(t) if t.size_field() == 8 => npy.into_vec::<f64>().unwrap(),
-        _ => npy.into_vec::<f32>().unwrap().into_iter().map(|v| v as f64).collect(),
-    };
-    (shape, data)
+    decode_npy(&bytes)
 }
 
 /// Reads member `name`.npy of an `.npz`.
@@ -48,13 +42,7 @@ pub fn read_npz_member(path: &Path, name: &str) -> (Vec<u64>, Vec<f64>) {
     let mut member = zip.by_name(&format!("{name}.npy")).unwrap();
     let mut bytes = Vec::new();
     member.read_to_end(&mut bytes).unwrap();
-    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
-    let shape = npy.shape().to_vec();
-    let data = match npy.dtype() {
-        npyz::DType::Plain(t) if t.size_field() == 8 => npy.into_vec::<f64>().unwrap(),
-        _ => npy.into_vec::<f32>().unwrap().into_iter().map(|v| v as f64).collect(),
-    };
-    (shape, data)
+    decode_npy(&bytes)
 }
 
 /// OpenCV K.txt → (fx, fy, cx, cy).
@@ -74,4 +62,27 @@ pub fn made_median_scaled(est: &[f64], gt: &[f64]) -> f64 {
     let errs: Vec<f64> =
         est.iter().zip(gt).filter(|(e, g)| e.is_finite() && g.is_finite()).map(|(e, g)| (s * e - g).abs()).collect();
     errs.iter().sum::<f64>() / errs.len() as f64
+}
+
+/// Decodes a 1-D or 2-D float `.npy`, returned in C (row-major) order even when stored in
+/// Fortran order (DiLiGenT's `depth_gt.npy` is).
+fn decode_npy(bytes: &[u8]) -> (Vec<u64>, Vec<f64>) {
+    let npy = npyz::NpyFile::new(bytes).unwrap();
+    let shape = npy.shape().to_vec();
+    let fortran = npy.order() == npyz::Order::Fortran;
+    let data: Vec<f64> = match npy.dtype() {
+        npyz::DType::Plain(t) if t.size_field() == 8 => npy.into_vec::<f64>().unwrap(),
+        _ => npy.into_vec::<f32>().unwrap().into_iter().map(|v| v as f64).collect(),
+    };
+    if fortran && shape.len() == 2 {
+        let (rows, cols) = (shape[0] as usize, shape[1] as usize);
+        let mut c_order = vec![0.0; rows * cols];
+        for r in 0..rows {
+            for c in 0..cols {
+                c_order[r * cols + c] = data[c * rows + r];
+            }
+        }
+        return (shape, c_order);
+    }
+    (shape, data)
 }

@@ -180,3 +180,86 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<u64>, Vec<f64>), String> {
     };
     Ok((shape, data))
 }
+
+/// Binary glTF 2.0 (`.glb`) with one triangle primitive: POSITION, NORMAL and COLOR_0
+/// (RGBA8, normalised) when present, u32 indices. For Blender and three.js users.
+pub fn write_glb(path: &Path, mesh: &Mesh) -> Result<(), ExportError> {
+    let mut bin: Vec<u8> = Vec::new();
+    let mut views = Vec::new();
+    let mut accessors = Vec::new();
+    let mut attributes = serde_json::Map::new();
+    let n = mesh.positions.len();
+    let mut push_view = |bin: &mut Vec<u8>, bytes: &[u8], target: u32| -> usize {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len(), "target": target}));
+        bin.extend_from_slice(bytes);
+        views.len() - 1
+    };
+    let floats = |v: &[[f32; 3]]| -> Vec<u8> { v.iter().flatten().flat_map(|x| x.to_le_bytes()).collect() };
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in &mesh.positions {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if n == 0 {
+        (lo, hi) = ([0.0; 3], [0.0; 3]);
+    }
+    const ARRAY_BUFFER: u32 = 34962;
+    const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+    let view = push_view(&mut bin, &floats(&mesh.positions), ARRAY_BUFFER);
+    accessors.push(serde_json::json!({"bufferView": view, "componentType": 5126, "count": n, "type": "VEC3", "min": lo, "max": hi}));
+    attributes.insert("POSITION".into(), (accessors.len() - 1).into());
+    if let Some(normals) = &mesh.normals {
+        let view = push_view(&mut bin, &floats(normals), ARRAY_BUFFER);
+        accessors.push(serde_json::json!({"bufferView": view, "componentType": 5126, "count": n, "type": "VEC3"}));
+        attributes.insert("NORMAL".into(), (accessors.len() - 1).into());
+    }
+    if let Some(colors) = &mesh.colors {
+        let rgba: Vec<u8> = colors.iter().flat_map(|c| [c[0], c[1], c[2], 255]).collect();
+        let view = push_view(&mut bin, &rgba, ARRAY_BUFFER);
+        accessors.push(serde_json::json!({"bufferView": view, "componentType": 5121, "normalized": true, "count": n, "type": "VEC4"}));
+        attributes.insert("COLOR_0".into(), (accessors.len() - 1).into());
+    }
+    let mut primitive = serde_json::json!({"attributes": attributes, "mode": 4});
+    if !mesh.triangles.is_empty() {
+        let indices: Vec<u8> = mesh.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+        let view = push_view(&mut bin, &indices, ELEMENT_ARRAY_BUFFER);
+        accessors.push(serde_json::json!({"bufferView": view, "componentType": 5125, "count": mesh.triangles.len() * 3, "type": "SCALAR"}));
+        primitive["indices"] = (accessors.len() - 1).into();
+    } else {
+        primitive["mode"] = 0.into();
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let json = serde_json::json!({
+        "asset": {"version": "2.0", "generator": "econ"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [primitive]}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": views,
+        "accessors": accessors,
+    });
+    let mut json_bytes = serde_json::to_vec(&json).map_err(|e| ExportError::Other(e.to_string()))?;
+    while json_bytes.len() % 4 != 0 {
+        json_bytes.push(b' ');
+    }
+    let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
+    let mut w = create(path)?;
+    let io = |e| ExportError::io(path, e);
+    for word in [0x4654_6C67u32, 2, total as u32, json_bytes.len() as u32, 0x4E4F_534A] {
+        w.write_all(&word.to_le_bytes()).map_err(io)?;
+    }
+    w.write_all(&json_bytes).map_err(io)?;
+    for word in [bin.len() as u32, 0x004E_4942] {
+        w.write_all(&word.to_le_bytes()).map_err(io)?;
+    }
+    w.write_all(&bin).map_err(io)?;
+    w.flush().map_err(io)
+}

@@ -19,7 +19,7 @@ mod mesh;
 mod misc;
 
 pub use grids::{DepthKind, DepthMap, FaceIndexMap, Image, Mask, NormalMap};
-pub use io::{read_npy_f64, write_npy_f32, write_npy_f64, write_obj, write_ply, PlyEncoding};
+pub use io::{read_npy_f64, write_glb, write_npy_f32, write_npy_f64, write_obj, write_ply, PlyEncoding};
 pub use mesh::{Mesh, PointCloud};
 pub use misc::{Camera, Metrics, Projection, View, VoxelGrid};
 

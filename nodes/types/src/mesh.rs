@@ -5,7 +5,7 @@ use std::path::Path;
 use econ_engine::{ArtifactType, DecodeError, Decoder, Encoder, ExportError};
 
 use crate::artifact_boilerplate;
-use crate::io::{write_obj, write_ply, PlyEncoding};
+use crate::io::{write_glb, write_obj, write_ply, PlyEncoding};
 
 /// A triangle mesh. Triangles are counter-clockwise seen from outside (outward normals).
 /// Optional per-vertex attributes have one entry per position when present.
@@ -76,6 +76,7 @@ impl Mesh {
         match format {
             "obj" => write_obj(path, self),
             "ply" => write_ply(path, self, PlyEncoding::BinaryLittleEndian),
+            "glb" => write_glb(path, self),
             _ => Err(ExportError::unsupported::<Self>(format)),
         }
     }
@@ -84,7 +85,7 @@ impl Mesh {
 impl ArtifactType for Mesh {
     const TYPE_NAME: &'static str = "mesh";
     const DOC: &'static str = "triangle mesh, world frame (x right, y up, z toward the camera), CCW outward";
-    const EXPORT_FORMATS: &'static [&'static str] = &["obj", "ply"];
+    const EXPORT_FORMATS: &'static [&'static str] = &["obj", "ply", "glb"];
     fn decode(d: &mut Decoder<'_>) -> Result<Self, DecodeError> {
         let positions = d.vec3s()?;
         let triangles = d.tri_u32s()?;

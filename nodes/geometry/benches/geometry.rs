@@ -1,0 +1,136 @@
+//! Benchmarks at the real sizes: marching cubes at 256³ and 512³ on a blob-figure field
+//! (the same field `mc_peers.py` hands to PyMCubes, scikit-image and VTK Flying Edges),
+//! P2S of 100k points against a 20k-face mesh, and decimation of a 256³ MC mesh to 50k faces.
+
+use std::sync::OnceLock;
+
+use econ_geometry::{
+    decimate, marching_cubes, sample_surface, InsideIs, Rng, ScalarGridView, TriangleBvh, TriangleDistance,
+};
+use econ_types::Mesh;
+
+fn main() {
+    divan::main();
+}
+
+/// Polynomial smooth minimum (k = 0.08), as in the reference's benchmark field.
+fn smooth_min(a: f32, b: f32, k: f32) -> f32 {
+    let h = (0.5 + 0.5 * (b - a) / k).clamp(0.0, 1.0);
+    b + (a - b) * h - k * h * (1.0 - h)
+}
+
+fn capsule(p: [f32; 3], a: [f32; 3], b: [f32; 3], r: f32) -> f32 {
+    let pa = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+    let ba = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let dot = |u: [f32; 3], v: [f32; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+    let h = (dot(pa, ba) / dot(ba, ba)).clamp(0.0, 1.0);
+    let d = [pa[0] - ba[0] * h, pa[1] - ba[1] * h, pa[2] - ba[2] * h];
+    dot(d, d).sqrt() - r
+}
+
+/// A closed genus-0 blob figure in [-1, 1]³: 3 spheres (head, chest, pelvis) and 5 capsules
+/// (arms, legs, neck) joined by smooth union. Mirrored in `mc_peers.py`.
+pub fn blob_figure(p: [f32; 3]) -> f32 {
+    let spheres = [([0.0, 0.62, 0.0], 0.17), ([0.0, 0.25, 0.0], 0.26), ([0.0, -0.1, 0.0], 0.22)];
+    let capsules = [
+        ([0.2, 0.35, 0.0], [0.62, -0.05, 0.05], 0.07),
+        ([-0.2, 0.35, 0.0], [-0.62, -0.05, 0.05], 0.07),
+        ([0.1, -0.2, 0.0], [0.18, -0.88, 0.02], 0.09),
+        ([-0.1, -0.2, 0.0], [-0.18, -0.88, 0.02], 0.09),
+        ([0.0, 0.4, 0.0], [0.0, 0.55, 0.0], 0.08),
+    ];
+    let mut d = f32::INFINITY;
+    for (c, r) in spheres {
+        let s = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt() - r;
+        d = if d.is_infinite() { s } else { smooth_min(d, s, 0.08) };
+    }
+    for (a, b, r) in capsules {
+        d = smooth_min(d, capsule(p, a, b, r), 0.08);
+    }
+    d
+}
+
+/// `n³` samples at x_i = −1 + 2i/(n−1), x fastest.
+fn blob_grid(n: usize) -> &'static [f32] {
+    static G256: OnceLock<Vec<f32>> = OnceLock::new();
+    static G512: OnceLock<Vec<f32>> = OnceLock::new();
+    let cell = if n == 256 { &G256 } else { &G512 };
+    cell.get_or_init(|| {
+        use rayon::prelude::*;
+        let step = 2.0 / (n - 1) as f32;
+        let mut values = vec![0f32; n * n * n];
+        values.par_chunks_mut(n * n).enumerate().for_each(|(k, slice)| {
+            for j in 0..n {
+                for i in 0..n {
+                    slice[j * n + i] = blob_figure([-1.0 + i as f32 * step, -1.0 + j as f32 * step, -1.0 + k as f32 * step]);
+                }
+            }
+        });
+        values
+    })
+}
+
+fn view(n: usize) -> ScalarGridView<'static> {
+    let step = 2.0 / (n - 1) as f32;
+    ScalarGridView { values: blob_grid(n), dims: [n; 3], origin: [-1.0; 3], spacing: [step; 3] }
+}
+
+#[divan::bench(args = [256, 512], sample_count = 10)]
+fn marching_cubes_blob_figure(bencher: divan::Bencher, n: usize) {
+    let grid = view(n);
+    bencher.bench(|| marching_cubes(grid, 0.0, InsideIs::Below).unwrap());
+}
+
+#[divan::bench(args = [256], sample_count = 10)]
+fn marching_cubes_blob_figure_single_thread(bencher: divan::Bencher, n: usize) {
+    let grid = view(n);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    bencher.bench(|| pool.install(|| marching_cubes(grid, 0.0, InsideIs::Below).unwrap()));
+}
+
+fn p2s_fixture() -> &'static (Mesh, Vec<[f64; 3]>) {
+    static F: OnceLock<(Mesh, Vec<[f64; 3]>)> = OnceLock::new();
+    F.get_or_init(|| {
+        // ~20k faces: the blob figure at 96³, decimated to exactly 20,000 faces.
+        let n = 96;
+        let step = 2.0 / (n - 1) as f32;
+        let mut values = Vec::with_capacity(n * n * n);
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    values.push(blob_figure([-1.0 + i as f32 * step, -1.0 + j as f32 * step, -1.0 + k as f32 * step]));
+                }
+            }
+        }
+        let grid = ScalarGridView { values: &values, dims: [n; 3], origin: [-1.0; 3], spacing: [step; 3] };
+        let mesh = decimate(&marching_cubes(grid, 0.0, InsideIs::Below).unwrap(), 20_000).unwrap();
+        // 100k query points: surface samples pushed off by up to ±2 cm (units: 2 = 1.76 m).
+        let samples = sample_surface(&mesh, 100_000, 5).unwrap();
+        let mut rng = Rng::new(6);
+        let points = samples
+            .points
+            .iter()
+            .zip(&samples.normals)
+            .map(|(p, n)| {
+                let t = (rng.next_f64() * 2.0 - 1.0) * 0.02;
+                [p[0] + t * n[0], p[1] + t * n[1], p[2] + t * n[2]]
+            })
+            .collect();
+        (mesh, points)
+    })
+}
+
+#[divan::bench(sample_count = 10)]
+fn p2s_100k_points_against_20k_faces_including_bvh_build(bencher: divan::Bencher) {
+    let (mesh, points) = p2s_fixture();
+    bencher.bench(|| {
+        let bvh = TriangleBvh::new(mesh).unwrap();
+        bvh.distances(points, TriangleDistance::Exact).iter().sum::<f64>()
+    });
+}
+
+#[divan::bench(sample_count = 5)]
+fn decimate_256_cubed_marching_cubes_mesh_to_50k_faces(bencher: divan::Bencher) {
+    let mesh = marching_cubes(view(256), 0.0, InsideIs::Below).unwrap();
+    bencher.bench(|| decimate(&mesh, 50_000).unwrap());
+}

@@ -1,0 +1,304 @@
+//! Quadric-error decimation (Garland & Heckbert 1997) by edge collapse to a target face
+//! count. Collapses that would break the link condition (and so the manifold), flip or
+//! degenerate a face, or move boundary vertices are refused, so a closed 2-manifold stays a
+//! closed 2-manifold of the same genus.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use econ_types::Mesh;
+
+use crate::error::{check_mesh, GeometryError};
+use crate::topology::keep_faces;
+use crate::vec3::{add, cross, dot, norm, scale, sub, to_f32, to_f64, V3};
+
+/// `error(x) = xᵀAx + 2bᵀx + c`, A symmetric (stored as xx, xy, xz, yy, yz, zz).
+#[derive(Debug, Clone, Copy, Default)]
+struct Quadric {
+    a: [f64; 6],
+    b: V3,
+    c: f64,
+}
+
+impl Quadric {
+    fn from_plane(n: V3, d: f64, weight: f64) -> Self {
+        let w = weight;
+        Quadric {
+            a: [w * n[0] * n[0], w * n[0] * n[1], w * n[0] * n[2], w * n[1] * n[1], w * n[1] * n[2], w * n[2] * n[2]],
+            b: scale(n, w * d),
+            c: w * d * d,
+        }
+    }
+    fn add(&self, o: &Quadric) -> Quadric {
+        Quadric { a: std::array::from_fn(|i| self.a[i] + o.a[i]), b: add(self.b, o.b), c: self.c + o.c }
+    }
+    fn error(&self, x: V3) -> f64 {
+        let a = &self.a;
+        let ax = [
+            a[0] * x[0] + a[1] * x[1] + a[2] * x[2],
+            a[1] * x[0] + a[3] * x[1] + a[4] * x[2],
+            a[2] * x[0] + a[4] * x[1] + a[5] * x[2],
+        ];
+        (dot(x, ax) + 2.0 * dot(self.b, x) + self.c).max(0.0)
+    }
+    /// The minimiser `−A⁻¹b` when A is well conditioned.
+    fn minimiser(&self) -> Option<V3> {
+        let a = &self.a;
+        let m = [[a[0], a[1], a[2]], [a[1], a[3], a[4]], [a[2], a[4], a[5]]];
+        let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        let trace = a[0] + a[3] + a[5];
+        if !(trace > 0.0) || det.abs() <= 1e-9 * (trace / 3.0).powi(3) {
+            return None;
+        }
+        let rhs = scale(self.b, -1.0);
+        let col = |c: usize, r: V3| {
+            let mut mm = m;
+            for row in 0..3 {
+                mm[row][c] = r[row];
+            }
+            mm[0][0] * (mm[1][1] * mm[2][2] - mm[1][2] * mm[2][1]) - mm[0][1] * (mm[1][0] * mm[2][2] - mm[1][2] * mm[2][0])
+                + mm[0][2] * (mm[1][0] * mm[2][1] - mm[1][1] * mm[2][0])
+        };
+        Some([col(0, rhs) / det, col(1, rhs) / det, col(2, rhs) / det])
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    cost: f64,
+    u: u32,
+    v: u32,
+    stamp_u: u32,
+    stamp_v: u32,
+}
+impl PartialEq for Candidate {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == Ordering::Equal
+    }
+}
+impl Eq for Candidate {}
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Candidate {
+    // Reversed so that BinaryHeap pops the cheapest collapse; ties by vertex ids.
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.cost.total_cmp(&self.cost).then(o.u.cmp(&self.u)).then(o.v.cmp(&self.v))
+    }
+}
+
+struct Decimator {
+    positions: Vec<V3>,
+    quadrics: Vec<Quadric>,
+    faces: Vec<[u32; 3]>,
+    face_alive: Vec<bool>,
+    faces_of_vertex: Vec<Vec<u32>>,
+    stamp: Vec<u32>,
+    frozen: Vec<bool>,
+    heap: BinaryHeap<Candidate>,
+}
+
+impl Decimator {
+    fn neighbours(&self, v: u32) -> Vec<u32> {
+        let mut out: Vec<u32> = self.faces_of_vertex[v as usize]
+            .iter()
+            .flat_map(|&f| self.faces[f as usize])
+            .filter(|&w| w != v)
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Best position and cost of collapsing edge (u, v).
+    fn plan(&self, u: u32, v: u32) -> (f64, V3) {
+        let q = self.quadrics[u as usize].add(&self.quadrics[v as usize]);
+        let (pu, pv) = (self.positions[u as usize], self.positions[v as usize]);
+        let mid = scale(add(pu, pv), 0.5);
+        let mut best = (q.error(mid), mid);
+        for p in [pu, pv] {
+            let e = q.error(p);
+            if e < best.0 {
+                best = (e, p);
+            }
+        }
+        if let Some(x) = q.minimiser() {
+            // Stay near the edge: an optimum far away means an ill-posed quadric.
+            if norm(sub(x, mid)) <= norm(sub(pu, pv)) {
+                let e = q.error(x);
+                if e <= best.0 {
+                    best = (e, x);
+                }
+            }
+        }
+        best
+    }
+
+    fn push(&mut self, u: u32, v: u32) {
+        if self.frozen[u as usize] || self.frozen[v as usize] {
+            return;
+        }
+        let (cost, _) = self.plan(u, v);
+        self.heap.push(Candidate { cost, u, v, stamp_u: self.stamp[u as usize], stamp_v: self.stamp[v as usize] });
+    }
+
+    /// Tries to collapse v into u; returns the number of faces removed.
+    fn collapse(&mut self, u: u32, v: u32) -> usize {
+        let shared: Vec<u32> = self.faces_of_vertex[u as usize]
+            .iter()
+            .copied()
+            .filter(|&f| self.faces[f as usize].contains(&v))
+            .collect();
+        if shared.len() != 2 {
+            return 0;
+        }
+        // Link condition: the common neighbours are exactly the two opposite vertices.
+        let (nu, nv) = (self.neighbours(u), self.neighbours(v));
+        let n_common = nu.iter().filter(|w| nv.binary_search(w).is_ok()).count();
+        if n_common != 2 || nu.len() <= 3 || nv.len() <= 3 {
+            return 0;
+        }
+        let (_, target) = self.plan(u, v);
+        // No face around u or v may flip or degenerate.
+        for &w in &[u, v] {
+            for &f in &self.faces_of_vertex[w as usize] {
+                let t = self.faces[f as usize];
+                if t.contains(&u) && t.contains(&v) {
+                    continue;
+                }
+                let before = t.map(|i| self.positions[i as usize]);
+                let after = t.map(|i| if i == u || i == v { target } else { self.positions[i as usize] });
+                let n_before = cross(sub(before[1], before[0]), sub(before[2], before[0]));
+                let n_after = cross(sub(after[1], after[0]), sub(after[2], after[0]));
+                let (lb, la) = (norm(n_before), norm(n_after));
+                if la <= 1e-12 * lb.max(f64::MIN_POSITIVE) || dot(n_before, n_after) < 0.2 * lb * la {
+                    return 0;
+                }
+            }
+        }
+        for &f in &shared {
+            self.face_alive[f as usize] = false;
+        }
+        let moved: Vec<u32> = std::mem::take(&mut self.faces_of_vertex[v as usize]);
+        for f in moved {
+            if !self.face_alive[f as usize] {
+                continue;
+            }
+            for i in self.faces[f as usize].iter_mut() {
+                if *i == v {
+                    *i = u;
+                }
+            }
+            self.faces_of_vertex[u as usize].push(f);
+        }
+        let alive = &self.face_alive;
+        self.faces_of_vertex[u as usize].retain(|&f| alive[f as usize]);
+        for w in nv.iter().chain(&nu) {
+            let alive = &self.face_alive;
+            self.faces_of_vertex[*w as usize].retain(|&f| alive[f as usize]);
+        }
+        self.positions[u as usize] = target;
+        self.quadrics[u as usize] = self.quadrics[u as usize].add(&self.quadrics[v as usize]);
+        self.stamp[u as usize] += 1;
+        self.stamp[v as usize] += 1;
+        for w in self.neighbours(u) {
+            self.stamp[w as usize] += 1;
+        }
+        // Every edge touching a re-stamped vertex is re-queued (duplicates are harmless).
+        for w in self.neighbours(u) {
+            for x in self.neighbours(w) {
+                self.push(w.min(x), w.max(x));
+            }
+        }
+        shared.len()
+    }
+}
+
+/// Collapses edges of least quadric error until at most `target_faces` triangles remain
+/// (or no allowed collapse is left). Vertex normals are dropped (recompute them); colours
+/// and labels follow the surviving vertex of each collapse.
+pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError> {
+    check_mesh(mesh)?;
+    if mesh.triangles.len() <= target_faces {
+        return Ok(mesh.clone());
+    }
+    let positions: Vec<V3> = mesh.positions.iter().map(|&p| to_f64(p)).collect();
+    let n = positions.len();
+    let mut quadrics = vec![Quadric::default(); n];
+    let mut faces_of_vertex: Vec<Vec<u32>> = vec![Vec::new(); n];
+    let mut face_alive = vec![true; mesh.triangles.len()];
+    for (f, t) in mesh.triangles.iter().enumerate() {
+        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+            face_alive[f] = false;
+            continue;
+        }
+        let p = t.map(|i| positions[i as usize]);
+        let c = cross(sub(p[1], p[0]), sub(p[2], p[0]));
+        let double_area = norm(c);
+        for &i in t {
+            faces_of_vertex[i as usize].push(f as u32);
+        }
+        if double_area > 0.0 {
+            let normal = scale(c, 1.0 / double_area);
+            let q = Quadric::from_plane(normal, -dot(normal, p[0]), 0.5 * double_area);
+            for &i in t {
+                quadrics[i as usize] = quadrics[i as usize].add(&q);
+            }
+        }
+    }
+    // Boundary and non-manifold edges freeze their vertices.
+    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(mesh.triangles.len() * 3);
+    for (f, t) in mesh.triangles.iter().enumerate() {
+        if face_alive[f] {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                edges.push((a.min(b), a.max(b)));
+            }
+        }
+    }
+    edges.sort_unstable();
+    let mut frozen = vec![false; n];
+    let mut unique_edges = Vec::with_capacity(edges.len() / 2);
+    let mut i = 0;
+    while i < edges.len() {
+        let mut j = i;
+        while j < edges.len() && edges[j] == edges[i] {
+            j += 1;
+        }
+        if j - i != 2 {
+            frozen[edges[i].0 as usize] = true;
+            frozen[edges[i].1 as usize] = true;
+        }
+        unique_edges.push(edges[i]);
+        i = j;
+    }
+    let mut d = Decimator {
+        positions,
+        quadrics,
+        faces: mesh.triangles.clone(),
+        face_alive,
+        faces_of_vertex,
+        stamp: vec![0; n],
+        frozen,
+        heap: BinaryHeap::with_capacity(unique_edges.len()),
+    };
+    for (a, b) in unique_edges {
+        d.push(a, b);
+    }
+    let mut n_faces = d.face_alive.iter().filter(|a| **a).count();
+    while n_faces > target_faces {
+        let Some(c) = d.heap.pop() else { break };
+        if c.stamp_u != d.stamp[c.u as usize] || c.stamp_v != d.stamp[c.v as usize] {
+            continue;
+        }
+        n_faces -= d.collapse(c.u, c.v);
+    }
+    let mut out = mesh.clone();
+    out.positions = d.positions.iter().map(|&p| to_f32(p)).collect();
+    out.triangles = d.faces;
+    out.normals = None;
+    Ok(keep_faces(&out, &d.face_alive))
+}

@@ -12,6 +12,7 @@ pub mod common;
 pub mod normal;
 pub mod resample;
 pub mod runtime;
+pub mod segment;
 
 pub use runtime::{DEFAULT_LIBRARY_PATH, INSTALL_HINT, ONNXRUNTIME_VERSION, init_onnxruntime};
 
@@ -20,5 +21,6 @@ pub fn register(registry: &mut econ_engine::NodeRegistry) -> Result<(), econ_eng
     econ_types::register(registry);
     registry.register(normal::EconNormalNode)?;
     registry.register(normal::SingleNormalNode)?;
+    registry.register(segment::SegmentNode)?;
     Ok(())
 }

@@ -9,6 +9,7 @@
 //! the model files' contents enter the cache key through `FilePath` params.
 
 pub mod common;
+pub mod ifnet;
 pub mod normal;
 pub mod resample;
 pub mod runtime;

@@ -30,6 +30,33 @@ pub enum Units {
     World,
 }
 
+fn parse_units(s: &str) -> Option<Units> {
+    match s {
+        "px" => Some(Units::Px),
+        "world" => Some(Units::World),
+        _ => None,
+    }
+}
+
+fn parse_preconditioner(s: &str) -> Option<Preconditioner> {
+    match s {
+        "jacobi" => Some(Preconditioner::Jacobi),
+        "multigrid" => Some(Preconditioner::Multigrid),
+        _ => None,
+    }
+}
+
+fn choice_problems(units: &str, preconditioner: &str) -> Vec<ParamProblem> {
+    let mut p = Vec::new();
+    if parse_units(units).is_none() {
+        p.push(ParamProblem::new("units", "must be \"px\" or \"world\""));
+    }
+    if parse_preconditioner(preconditioner).is_none() {
+        p.push(ParamProblem::new("preconditioner", "must be \"jacobi\" or \"multigrid\""));
+    }
+    p
+}
+
 fn settings_problems(k: f64, max_iter: usize, tol: f64, cg_tol: f64, cg_max_iter: usize) -> Vec<ParamProblem> {
     let mut p = Vec::new();
     if !(k.is_finite() && k >= 0.0) {
@@ -135,9 +162,9 @@ econ_engine::params! {
         lambda_prior: f64 = 1e-4,
         /// CG preconditioner: "jacobi" (the reference's; reproduces its IRLS trajectory and MADE exactly) or
         /// "multigrid" (fewer CG steps, lower final energy, but a different result on DiLiGenT: see README).
-        preconditioner: Preconditioner = Preconditioner::Jacobi,
+        preconditioner: String = "jacobi".to_string(),
         /// Orthographic output units: "px" (depth away from the camera in pixels) or "world" (world Z, width/2 px per unit).
-        units: Units = Units::Px,
+        units: String = "px".to_string(),
         /// Faces with |n̂_z| at or below this are dropped from the mesh (0 keeps all, as the official BiNI).
         min_face_normal_z: f64 = 0.0,
     }
@@ -147,6 +174,7 @@ impl Params for BiniParams {
     fn validate(&self) -> Vec<ParamProblem> {
         let mut p = settings_problems(self.k, self.max_iter, self.tol, self.cg_tol, self.cg_max_iter);
         non_negative(&mut p, "lambda_prior", self.lambda_prior);
+        p.extend(choice_problems(&self.units, &self.preconditioner));
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
             p.push(ParamProblem::new("min_face_normal_z", "must be in [0, 1)"));
         }
@@ -179,6 +207,9 @@ impl Node for BiniNode {
         ]
     }
     fn run(&self, ctx: &NodeContext<'_>, params: &BiniParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
+        let units = parse_units(&params.units).ok_or_else(|| NodeError::invalid("units must be \"px\" or \"world\""))?;
+        let preconditioner = parse_preconditioner(&params.preconditioner)
+            .ok_or_else(|| NodeError::invalid("preconditioner must be \"jacobi\" or \"multigrid\""))?;
         let normal = inputs.get::<NormalMap>("normal")?;
         let mask = domain_mask(normal, inputs.get_optional::<Mask>("mask")?, "the normal map")?;
         let camera = inputs.get_optional::<Camera>("camera")?;
@@ -198,7 +229,7 @@ impl Node for BiniNode {
             }
         };
         let perspective = matches!(projection, Projection::Perspective { .. });
-        let scale = match params.units {
+        let scale = match units {
             Units::Px => 1.0,
             Units::World => normal.width as f64 / (2.0 * half_extent),
         };
@@ -236,7 +267,7 @@ impl Node for BiniNode {
             tol: params.tol,
             cg_tol: params.cg_tol,
             cg_max_iter: params.cg_max_iter,
-            preconditioner: params.preconditioner,
+            preconditioner,
         };
         let mut monitor = |it: usize, max: usize, energy: f64| {
             ctx.progress(it as f32 / max as f32, &format!("IRLS iteration {it}, energy {energy:.3}"));
@@ -264,7 +295,7 @@ impl Node for BiniNode {
             }
             Projection::Orthographic => {
                 let positions = orthographic_positions(&grid, &result.z, scale);
-                let depth = match params.units {
+                let depth = match units {
                     Units::Px => depth_map_from(&grid, &result.z, &keep, DepthKind::AxialPx),
                     Units::World => {
                         let z: Vec<f64> = result.z.iter().map(|d| -d / scale).collect();
@@ -308,11 +339,11 @@ econ_engine::params! {
         /// Drop pixels where the front depth is not in front of the back depth.
         cut_intersection: bool = true,
         /// Units of the output depths and meshes ("px" or "world"; world = width/2 px per unit, 256 at 512²).
-        units: Units = Units::World,
+        units: String = "world".to_string(),
         /// Faces with |n̂_z| at or below this are dropped (ECON's remove_stretched_faces: 0.2).
         min_face_normal_z: f64 = 0.2,
         /// CG preconditioner: "multigrid" (fast) or "jacobi" (the reference's).
-        preconditioner: Preconditioner = Preconditioner::Multigrid,
+        preconditioner: String = "multigrid".to_string(),
     }
 }
 
@@ -323,6 +354,7 @@ impl Params for DbiniParams {
         non_negative(&mut p, "lambda_silhouette", self.lambda_silhouette);
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
+        p.extend(choice_problems(&self.units, &self.preconditioner));
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
             p.push(ParamProblem::new("min_face_normal_z", "must be in [0, 1)"));
         }
@@ -360,6 +392,9 @@ impl Node for DbiniNode {
         ]
     }
     fn run(&self, ctx: &NodeContext<'_>, params: &DbiniParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
+        let units = parse_units(&params.units).ok_or_else(|| NodeError::invalid("units must be \"px\" or \"world\""))?;
+        let preconditioner = parse_preconditioner(&params.preconditioner)
+            .ok_or_else(|| NodeError::invalid("preconditioner must be \"jacobi\" or \"multigrid\""))?;
         let front = inputs.get::<NormalMap>("normal_front")?;
         let back = inputs.get::<NormalMap>("normal_back")?;
         check_same_size("the back normal map", back.width, back.height, front)?;
@@ -373,7 +408,7 @@ impl Node for DbiniNode {
             check_same_size("the prior mask", m.width, m.height, front)?;
         }
         let world_scale = front.width as f64 / 2.0;
-        let scale = match params.units {
+        let scale = match units {
             Units::Px => 1.0,
             Units::World => world_scale,
         };
@@ -411,7 +446,7 @@ impl Node for DbiniNode {
             tol: params.tol,
             cg_tol: params.cg_tol,
             cg_max_iter: params.cg_max_iter,
-            preconditioner: params.preconditioner,
+            preconditioner,
         };
         let lambdas = DbiniWeights {
             lambda_depth: params.lambda_depth,
@@ -433,7 +468,7 @@ impl Node for DbiniNode {
         } else {
             vec![true; n]
         };
-        let depth_out = |z: &[f64]| match params.units {
+        let depth_out = |z: &[f64]| match units {
             Units::Px => depth_map_from(&grid, z, &keep, DepthKind::AxialPx),
             Units::World => {
                 let world_z: Vec<f64> = z.iter().map(|d| -d / scale).collect();
@@ -495,10 +530,27 @@ econ_engine::params! {
     /// Params of `eval.depth_error`.
     pub struct DepthErrorParams {
         /// Offset convention of the absolute errors: "as_is" or "prior".
-        absolute_offset: AbsoluteOffset = AbsoluteOffset::AsIs,
+        absolute_offset: String = "as_is".to_string(),
     }
 }
-impl Params for DepthErrorParams {}
+impl Params for DepthErrorParams {
+    fn validate(&self) -> Vec<ParamProblem> {
+        match AbsoluteOffset::parse(&self.absolute_offset) {
+            Some(_) => vec![],
+            None => vec![ParamProblem::new("absolute_offset", "must be \"as_is\" or \"prior\"")],
+        }
+    }
+}
+
+impl AbsoluteOffset {
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "as_is" => Some(AbsoluteOffset::AsIs),
+            "prior" => Some(AbsoluteOffset::Prior),
+            _ => None,
+        }
+    }
+}
 
 /// Depth errors against ground truth (bini.md §5.2 conventions).
 pub struct DepthErrorNode;
@@ -556,7 +608,9 @@ impl Node for DepthErrorNode {
             if both.is_empty() {
                 return Err(NodeError::invalid(format!("{name}: no pixel has both an estimate and ground truth")));
             }
-            let abs_offset = match params.absolute_offset {
+            let mode = AbsoluteOffset::parse(&params.absolute_offset)
+                .ok_or_else(|| NodeError::invalid("absolute_offset must be \"as_is\" or \"prior\""))?;
+            let abs_offset = match mode {
                 AbsoluteOffset::AsIs => 0.0,
                 AbsoluteOffset::Prior => {
                     let prior_map = inputs

@@ -216,8 +216,7 @@ impl Node for LoadImage {
 }
 
 /// What the values of a loaded depth file mean.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DepthFileKind {
     /// Axial depth in pixels, growing away from the camera.
     AxialPx,
@@ -227,18 +226,33 @@ pub enum DepthFileKind {
     PerspectiveUpToScale,
 }
 
+impl DepthFileKind {
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "axial_px" => Some(DepthFileKind::AxialPx),
+            "world_z" => Some(DepthFileKind::WorldZ),
+            "perspective_up_to_scale" => Some(DepthFileKind::PerspectiveUpToScale),
+            _ => None,
+        }
+    }
+}
+
 econ_engine::params! {
     /// Params of `load.depth`.
     pub struct LoadDepthParams {
         /// `.npy` file, float64 or float32, shape H×W, NaN = no value.
         path: FilePath = FilePath::default(),
         /// What the values mean: "axial_px", "world_z" or "perspective_up_to_scale".
-        kind: DepthFileKind = DepthFileKind::AxialPx,
+        kind: String = "axial_px".to_string(),
     }
 }
 impl Params for LoadDepthParams {
     fn validate(&self) -> Vec<ParamProblem> {
-        required_file("path", &self.path)
+        let mut p = required_file("path", &self.path);
+        if DepthFileKind::parse(&self.kind).is_none() {
+            p.push(ParamProblem::new("kind", "must be \"axial_px\", \"world_z\" or \"perspective_up_to_scale\""));
+        }
+        p
     }
     fn input_files(&self) -> Vec<(&'static str, &FilePath)> {
         vec![("path", &self.path)]
@@ -267,7 +281,9 @@ impl Node for LoadDepth {
         let (Ok(width), Ok(height)) = (u32::try_from(width), u32::try_from(height)) else {
             return Err(NodeError::file(&path, format!("shape {shape:?} is too large")));
         };
-        let kind = match params.kind {
+        let file_kind = DepthFileKind::parse(&params.kind)
+            .ok_or_else(|| NodeError::invalid(format!("unknown depth kind `{}`", params.kind)))?;
+        let kind = match file_kind {
             DepthFileKind::AxialPx => DepthKind::AxialPx,
             DepthFileKind::WorldZ => DepthKind::WorldZ,
             DepthFileKind::PerspectiveUpToScale => DepthKind::PerspectiveUpToScale,

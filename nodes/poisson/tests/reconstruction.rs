@@ -118,7 +118,8 @@ fn bad_inputs_are_rejected_with_clear_errors() {
     let same = vec![[0.3f32, 0.2, 0.1]; 50];
     assert!(matches!(reconstruct(&same, &same, None, &s, &never), Err(PoissonError::Coincident)));
     let (p, n) = sphere_points(100_000, 3);
-    let deep = PoissonSettings { depth: 16, max_memory_bytes: 8 << 30, ..PoissonSettings::default() };
+    // At depth 16 nearly every sample has its own 8³ block: ≈5 GiB by the estimate, over 1 GiB.
+    let deep = PoissonSettings { depth: 16, max_memory_bytes: 1 << 30, ..PoissonSettings::default() };
     let err = reconstruct(&p, &n, None, &deep, &never).unwrap_err();
     assert!(matches!(err, PoissonError::Memory { .. }), "{err}");
     assert!(err.to_string().contains("GiB"), "says how much it needs: {err}");

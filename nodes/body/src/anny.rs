@@ -351,9 +351,20 @@ impl AnnyModel {
         }
         let n_values = 3 * self.template_vertices.len();
         let mut offsets = vec![0f32; n_values];
-        for (row, &c) in self.basis.chunks_exact(n_values).zip(&coefficients) {
+        // Four basis rows per pass over `offsets`: a quarter of the accumulator traffic.
+        let rows: Vec<&[f32]> = self.basis.chunks_exact(n_values).collect();
+        let mut r = 0;
+        while r + 4 <= rows.len() {
+            let c: [f32; 4] = std::array::from_fn(|k| coefficients[r + k] as f32);
+            let (b0, b1, b2, b3) = (rows[r], rows[r + 1], rows[r + 2], rows[r + 3]);
+            for (i, o) in offsets.iter_mut().enumerate() {
+                *o += c[0] * b0[i] + c[1] * b1[i] + c[2] * b2[i] + c[3] * b3[i];
+            }
+            r += 4;
+        }
+        for (row, &c) in rows[r..].iter().zip(&coefficients[r..]) {
             let c = c as f32;
-            for (o, &b) in offsets.iter_mut().zip(row) {
+            for (o, &b) in offsets.iter_mut().zip(row.iter()) {
                 *o += c * b;
             }
         }

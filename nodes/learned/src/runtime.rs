@@ -6,7 +6,7 @@
 //! reads environment variables: the CLI passes `ORT_DYLIB_PATH` (or a node param) to
 //! [`init_onnxruntime`]. The first successful initialisation wins for the whole process.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Mutex, OnceLock};
 
 use ort::session::Session;
@@ -204,9 +204,4 @@ pub fn load_model(
 ) -> Result<OnnxModel, RuntimeError> {
     init_onnxruntime(library_path)?;
     OnnxModel::load(model_path, ExecutionProvider::parse(provider)?, n_threads)
-}
-
-/// `library_path` as given, for messages.
-pub fn describe(path: &Path) -> PathBuf {
-    path.to_path_buf()
 }

@@ -110,12 +110,65 @@ enum Command {
         cache: CacheArg,
         #[arg(long)]
         jobs: Option<usize>,
-        /// Print the variants without running them.
+        /// Print the variants without running them (with `--executor slurm`: print the job
+        /// scripts without submitting them).
         #[arg(long)]
         dry_run: bool,
         #[arg(long, short)]
         quiet: bool,
+        /// Where variants run: here, one after the other, or as a Slurm job array (docs/slurm.md).
+        #[arg(long, value_enum, default_value_t = Executor::Local)]
+        executor: Executor,
+        /// Slurm partition of the array and collect jobs.
+        #[arg(long)]
+        partition: Option<String>,
+        /// At most this many array tasks run at once (`--array=0-N%LIMIT`).
+        #[arg(long)]
+        array_limit: Option<usize>,
+        /// Extra sbatch option for both jobs, e.g. `--sbatch-arg=--time=2:00:00` (repeatable).
+        #[arg(long = "sbatch-arg", value_name = "OPTION", allow_hyphen_values = true)]
+        sbatch_arg: Vec<String>,
+        /// Variants one array task runs one after the other.
+        #[arg(long, default_value_t = 1)]
+        variants_per_task: usize,
+        /// With `--executor slurm`: wait for the collect job and print the results.
+        #[arg(long)]
+        wait: bool,
+        /// Resubmit to Slurm only the variants of sweep output DIR that have no row yet.
+        #[arg(long, value_name = "DIR", conflicts_with = "status")]
+        resume: Option<PathBuf>,
+        /// Show the state of each variant of sweep output DIR (pending, running, done, failed).
+        #[arg(long, value_name = "DIR")]
+        status: Option<PathBuf>,
     },
+    /// One Slurm array task of a sweep: runs the given variants and writes their rows.
+    #[command(hide = true)]
+    SweepTask {
+        sweep: PathBuf,
+        /// Comma-separated variant indices.
+        #[arg(long, value_delimiter = ',', required = true)]
+        variants: Vec<usize>,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        cache: CacheArg,
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+    /// The collect job of a Slurm sweep: writes results.csv/md from the rows.
+    #[command(hide = true)]
+    SweepCollect {
+        sweep: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Where the variants of a sweep run.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Executor {
+    Local,
+    Slurm,
 }
 
 #[derive(Subcommand)]
@@ -178,6 +231,18 @@ fn load(registry: &NodeRegistry, args: &GraphArgs) -> Result<Option<Loaded>> {
         Err(invalid) => {
             eprint!("{}", invalid.render());
             Ok(None)
+        }
+    }
+}
+
+/// Loads a sweep file; on failure prints the diagnostics and returns None (exit 2).
+fn load_sweep(path: &Path) -> Option<sweep::Sweep> {
+    let mut sources = econ_engine::source::SourceMap::new();
+    match sweep::load(path, &FsLoader, &mut sources) {
+        Ok(s) => Some(s),
+        Err(d) => {
+            eprint!("{}", econ_engine::source::render_all(&d, &sources));
+            None
         }
     }
 }
@@ -298,15 +363,31 @@ fn dispatch(cli: Cli) -> Result<i32> {
             }
             Ok(0)
         }
-        Command::Sweep { sweep: path, out, cache, jobs, dry_run, quiet } => {
-            let mut sources = econ_engine::source::SourceMap::new();
-            let sw = match sweep::load(&path, &FsLoader, &mut sources) {
-                Ok(s) => s,
-                Err(d) => {
-                    eprint!("{}", econ_engine::source::render_all(&d, &sources));
-                    return Ok(2);
+        Command::SweepTask { sweep: path, variants, out, cache, jobs } => {
+            let Some(sw) = load_sweep(&path) else { return Ok(2) };
+            let store = Store::open(&cache_dir(&cache))?;
+            crate::slurm::run_task(&sw, &variants, &registry, &store, jobs.unwrap_or_else(default_jobs), &out)
+        }
+        Command::SweepCollect { sweep: path, out } => {
+            let Some(sw) = load_sweep(&path) else { return Ok(2) };
+            crate::slurm::collect(&sw, &out)
+        }
+        Command::Sweep { sweep: path, out, cache, jobs, dry_run, quiet, executor, partition, array_limit, sbatch_arg, variants_per_task, wait, resume, status } => {
+            let Some(sw) = load_sweep(&path) else { return Ok(2) };
+            if let Some(dir) = &status {
+                return crate::slurm::print_status(&sw, dir);
+            }
+            if executor == Executor::Slurm || resume.is_some() {
+                let opts = crate::slurm::SlurmOptions { partition, array_limit, sbatch_args: sbatch_arg, variants_per_task, jobs, toy_nodes: cli.toy_nodes, dry_run, wait };
+                if let Some(dir) = &resume {
+                    let paths = crate::slurm::SweepPaths::new(&path, dir, &cache_dir(&cache))?;
+                    return crate::slurm::resume(&sw, &opts, &paths);
                 }
-            };
+                let out_dir = out.unwrap_or_else(|| Path::new("out/sweeps").join(&sw.name));
+                let paths = crate::slurm::SweepPaths::new(&path, &out_dir, &cache_dir(&cache))?;
+                let all: Vec<usize> = sw.variants().iter().map(|v| v.index).collect();
+                return crate::slurm::submit(&sw, &all, &opts, &paths);
+            }
             let variants = sw.variants();
             if dry_run {
                 for v in &variants {

@@ -4,6 +4,7 @@
 mod builtin;
 mod cli;
 mod progress;
+mod slurm;
 
 fn main() {
     std::process::exit(cli::main());

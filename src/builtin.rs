@@ -12,6 +12,7 @@ pub fn registry() -> Result<NodeRegistry, RegistryError> {
     econ_bini::register(&mut registry)?;
     econ_poisson::register(&mut registry)?;
     econ_body::register(&mut registry)?;
+    econ_learned::register(&mut registry)?;
     registry.check()?;
     Ok(registry)
 }

@@ -250,6 +250,12 @@ fn load_sweep(path: &Path) -> Option<sweep::Sweep> {
 fn dispatch(cli: Cli) -> Result<i32> {
     let registry = if cli.toy_nodes { econ_engine::testing::registry() } else { builtin::registry() };
     let registry = registry.context("registering the built-in nodes")?;
+    // ONNX Runtime: `ORT_DYLIB_PATH` wins over the nodes' `onnxruntime` param (first load wins).
+    if let Some(path) = std::env::var_os("ORT_DYLIB_PATH")
+        && let Err(e) = econ_learned::init_onnxruntime(Path::new(&path))
+    {
+        eprintln!("warning: ORT_DYLIB_PATH: {e}");
+    }
     match cli.command {
         Command::Run { graph, cache, out, force, until, jobs, quiet } => {
             let Some(loaded) = load(&registry, &graph)? else { return Ok(2) };

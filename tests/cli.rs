@@ -233,6 +233,6 @@ fn a_sweep_writes_a_results_table_with_a_row_per_variant() {
     assert_eq!(rows.len(), 5);
     assert_eq!((rows[1][3], rows[1][6]), ("ok", "0.000000"));
     assert_eq!((rows[2][2], rows[2][3]), ("broken", "invalid"));
-    assert_eq!((rows[3][3], rows[3][6]), ("ok", "400.000000"));
+    assert_eq!((rows[3][3], rows[3][6]), ("ok", "600.000000")); // 250 + 10 → 300 → × 2
     assert!(std::fs::read_to_string(s.path("res/results.md")).unwrap().contains("## Failures"));
 }

@@ -16,6 +16,6 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
 fi
 
-if [ -x tools/onnx/install_onnxruntime.sh ]; then
+if [ ! -f .econ/onnxruntime/libonnxruntime.so ]; then
   tools/onnx/install_onnxruntime.sh
 fi

@@ -377,7 +377,12 @@ fn merge_node(graph: &mut RawGraph, id: &str, id_span: Span, v: &Value, diags: &
             }
             "params" => match &f.value.kind {
                 ValueKind::Struct { fields: params, name: None } => {
+                    let mut seen = BTreeSet::new();
                     for p in params {
+                        if !seen.insert(p.name.as_str()) {
+                            diags.push(Diagnostic::at(p.name_span, format!("param `{}` of node `{id}` is given twice", p.name)).with_help("keep one of them"));
+                            continue;
+                        }
                         set_field(&mut node.params, p.clone());
                     }
                 }
@@ -536,7 +541,11 @@ pub fn validate(raw: &RawGraph, registry: &NodeRegistry) -> Result<Plan, Vec<Dia
                 diags.push(Diagnostic::at(f.name_span, format!("param `{}` is given twice", f.name)));
                 continue;
             }
+            let n_known = diags.len();
             let value = substitute_vars(&f.value, &raw.vars, &mut diags);
+            if diags.len() > n_known {
+                continue;
+            }
             match node.check_param_field(&f.name, &value.to_ron()) {
                 None => {
                     let mut d = Diagnostic::at(f.name_span, format!("node `{id}` ({kind}) has no param `{}`", f.name));
@@ -708,8 +717,25 @@ pub fn validate(raw: &RawGraph, registry: &NodeRegistry) -> Result<Plan, Vec<Dia
     if !diags.is_empty() {
         return Err(diags);
     }
-    let order = petgraph::algo::toposort(&graph, None).map_err(|_| vec![Diagnostic::new("the graph has a cycle", None)])?;
-    let order: Vec<&str> = order.into_iter().map(|n| graph[n]).collect();
+    // Kahn's algorithm taking the smallest ready id first: a stable, readable order.
+    let mut n_waiting: BTreeMap<&str, usize> = edges.iter().map(|(id, w)| (*id, w.values().map(|(s, _)| s.as_str()).collect::<BTreeSet<_>>().len())).collect();
+    let mut ready: BTreeSet<&str> = n_waiting.iter().filter(|(_, n)| **n == 0).map(|(id, _)| *id).collect();
+    let mut order: Vec<&str> = Vec::with_capacity(n_waiting.len());
+    while let Some(id) = ready.pop_first() {
+        order.push(id);
+        for (other, wired) in &edges {
+            if wired.values().any(|(s, _)| s == id) {
+                let n = n_waiting.get_mut(other).expect("node");
+                *n -= 1;
+                if *n == 0 {
+                    ready.insert(other);
+                }
+            }
+        }
+    }
+    if order.len() != n_waiting.len() {
+        return Err(vec![Diagnostic::new("the graph has a cycle", None)]);
+    }
     let position: BTreeMap<&str, usize> = order.iter().enumerate().map(|(i, id)| (*id, i)).collect();
     let mut nodes = Vec::with_capacity(order.len());
     for id in &order {
@@ -735,7 +761,11 @@ pub fn check_files(raw: &RawGraph, plan: &Plan, base_dir: &Path) -> Vec<Diagnost
                 let span = span.or_else(|| raw.nodes.get(&n.id).map(|rn| rn.id_span));
                 diags.push(
                     Diagnostic::new(format!("node `{}` ({}): file `{}` named by param `{field}` does not exist", n.id, n.kind, file.0), span)
-                        .with_help(format!("looked for {}", path.display())),
+                        .with_help(if Path::new(&file.0).is_absolute() {
+                            "check the path".to_string()
+                        } else {
+                            "relative paths resolve against the directory `econ` runs in".to_string()
+                        }),
                 );
             }
         }

@@ -168,6 +168,7 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<u64>, Vec<f64>), String> {
     let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| e.to_string())?;
     let shape = npy.shape().to_vec();
+    let fortran_order = npy.order() == npyz::Order::Fortran;
     let dtype = npy.dtype();
     let data: Vec<f64> = match dtype {
         npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 8 => {
@@ -178,7 +179,33 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<u64>, Vec<f64>), String> {
         }
         other => return Err(format!("unsupported npy dtype {}", other.descr())),
     };
-    Ok((shape, data))
+    Ok((shape.clone(), to_c_order(data, &shape, fortran_order)))
+}
+
+/// Reorders column-major (Fortran-order) data into row-major order for the same shape.
+fn to_c_order(data: Vec<f64>, shape: &[u64], fortran_order: bool) -> Vec<f64> {
+    if !fortran_order || shape.len() < 2 {
+        return data;
+    }
+    let dims: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
+    let mut out = vec![0.0; data.len()];
+    let mut index = vec![0usize; dims.len()];
+    for value in &data {
+        // `index` walks the array with the first axis fastest (Fortran order).
+        let mut c_offset = 0;
+        for (axis, &i) in index.iter().enumerate() {
+            c_offset = c_offset * dims[axis] + i;
+        }
+        out[c_offset] = *value;
+        for axis in 0..dims.len() {
+            index[axis] += 1;
+            if index[axis] < dims[axis] {
+                break;
+            }
+            index[axis] = 0;
+        }
+    }
+    out
 }
 
 /// Binary glTF 2.0 (`.glb`) with one triangle primitive: POSITION, NORMAL and COLOR_0
@@ -262,4 +289,17 @@ pub fn write_glb(path: &Path, mesh: &Mesh) -> Result<(), ExportError> {
     }
     w.write_all(&bin).map_err(io)?;
     w.flush().map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::to_c_order;
+
+    #[test]
+    fn fortran_order_npy_data_is_reordered_to_row_major() {
+        // A 2×3 array [[0, 1, 2], [3, 4, 5]] stored column-major is 0 3 1 4 2 5.
+        let column_major = vec![0.0, 3.0, 1.0, 4.0, 2.0, 5.0];
+        assert_eq!(to_c_order(column_major, &[2, 3], true), [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(to_c_order(vec![1.0, 2.0], &[2], true), [1.0, 2.0]);
+    }
 }

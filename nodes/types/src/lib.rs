@@ -41,6 +41,9 @@ pub fn register(registry: &mut econ_engine::NodeRegistry) {
 /// `encode_payload`/`export_to`.
 macro_rules! artifact_boilerplate {
     ($t:ty) => {
+        artifact_boilerplate!($t, |_this: &$t| Vec::new());
+    };
+    ($t:ty, $scalars:expr) => {
         impl econ_engine::Artifact for $t {
             fn type_name(&self) -> &'static str {
                 <$t as econ_engine::ArtifactType>::TYPE_NAME
@@ -53,6 +56,9 @@ macro_rules! artifact_boilerplate {
             }
             fn as_any(&self) -> &dyn std::any::Any {
                 self
+            }
+            fn scalars(&self) -> Vec<(String, f64)> {
+                ($scalars)(self)
             }
         }
     };

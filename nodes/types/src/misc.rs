@@ -187,4 +187,4 @@ impl ArtifactType for Metrics {
         Ok(Metrics { values })
     }
 }
-artifact_boilerplate!(Metrics);
+artifact_boilerplate!(Metrics, |m: &Metrics| m.values.iter().map(|(k, v)| (k.clone(), *v)).collect());

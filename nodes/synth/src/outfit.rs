@@ -211,10 +211,10 @@ pub fn sample_outfit(rng: &mut SplitMix64, kind: OutfitKind, with_hair: bool) ->
         wavelengths_m: [wl[0] * 1.3, wl[1] * 1.3],
         phases: ph,
     };
-    let skirt = |rng: &mut SplitMix64, label: u16, length_m: f64, flare: f64| Skirt {
+    let skirt = |rng: &mut SplitMix64, label: u16, length_range_m: (f64, f64), flare_range: (f64, f64)| Skirt {
         label,
-        length_m,
-        flare,
+        length_m: rng.range(length_range_m.0, length_range_m.1),
+        flare: rng.range(flare_range.0, flare_range.1),
         n_folds: 7 + rng.index(6) as u32,
         fold_depth_m: rng.range(0.012, 0.025),
         fold_phase: rng.range(0.0, std::f64::consts::TAU),
@@ -227,7 +227,7 @@ pub fn sample_outfit(rng: &mut SplitMix64, kind: OutfitKind, with_hair: bool) ->
         OutfitKind::Shorts => layers.extend([trouser_layer(rng.range(0.3, 0.5)), shirt]),
         OutfitKind::Skirt => {
             layers.push(shirt);
-            skirt_volume = Some(skirt(rng, LABEL_SKIRT, rng.range(0.38, 0.55), rng.range(0.45, 0.7)));
+            skirt_volume = Some(skirt(rng, LABEL_SKIRT, (0.38, 0.55), (0.45, 0.7)));
         }
         OutfitKind::Dress => {
             let mut top = shirt;
@@ -235,12 +235,12 @@ pub fn sample_outfit(rng: &mut SplitMix64, kind: OutfitKind, with_hair: bool) ->
             top.thickness_m = 0.008;
             top.arm_to = rng.range(0.15, 0.35);
             layers.push(top);
-            skirt_volume = Some(skirt(rng, LABEL_DRESS, rng.range(0.5, 0.75), rng.range(0.35, 0.6)));
+            skirt_volume = Some(skirt(rng, LABEL_DRESS, (0.5, 0.75), (0.35, 0.6)));
         }
         OutfitKind::Jacket => layers.extend([trouser_layer(0.95), shirt, outer_layer(LABEL_JACKET, -0.15)]),
         OutfitKind::Coat => {
             layers.extend([trouser_layer(0.95), shirt, outer_layer(LABEL_COAT, 0.0)]);
-            skirt_volume = Some(Skirt { waist_ease_m: 0.03, ..skirt(rng, LABEL_COAT, rng.range(0.6, 0.75), rng.range(0.32, 0.45)) });
+            skirt_volume = Some(Skirt { waist_ease_m: 0.03, ..skirt(rng, LABEL_COAT, (0.6, 0.75), (0.32, 0.45)) });
         }
     }
     layers.insert(0, shoes);

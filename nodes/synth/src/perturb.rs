@@ -32,10 +32,14 @@ impl Default for PerturbOptions {
     }
 }
 
-/// Bones whose rotation an estimator gets wrong (fingers, toes and eyes are left alone, as a
-/// body regressor's hands and face are refined separately).
+/// Bones whose rotation an estimator gets wrong: the SMPL-like main joints (Anny splits limbs
+/// and spine into several bones; perturbing every one would compound the error along chains).
 fn is_major_bone(name: &str) -> bool {
-    !(name.starts_with("finger") || name.starts_with("metacarpal") || name.starts_with("toe") || name.starts_with("eye"))
+    [
+        "root", "spine03", "neck02", "head", "upperarm01.L", "upperarm01.R", "lowerarm01.L", "lowerarm01.R", "wrist.L",
+        "wrist.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L", "foot.R",
+    ]
+    .contains(&name)
 }
 
 /// The perturbed body, its posed mesh (world frame, region labels).

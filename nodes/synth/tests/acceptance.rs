@@ -158,7 +158,8 @@ fn perturbation_is_seeded_and_moves_the_body_by_centimetres() {
     assert_eq!(digest(&b1), digest(&b2));
     let (b3, _) = perturb_body(&s.body, &PerturbOptions { seed: 4, ..Default::default() }).unwrap();
     assert_ne!(digest(&b1), digest(&b3));
-    // Mean vertex displacement of a good regressor: 1–6 cm (5° joints, 1.5 cm shift, 1 % scale).
+    // Mean vertex displacement of a good regressor: 1–9 cm (per-vertex errors of good image
+    // regressors are ~6–9 cm; here 5° on the 16 main joints, 1.5 cm shift, 1 % scale).
     let n = m1.positions.len();
     let mean_m = m1
         .positions
@@ -168,7 +169,7 @@ fn perturbation_is_seeded_and_moves_the_body_by_centimetres() {
         .sum::<f64>()
         / n as f64
         / s.world_per_m;
-    assert!((0.01..0.06).contains(&mean_m), "mean displacement {mean_m} m");
+    assert!((0.01..0.09).contains(&mean_m), "mean displacement {mean_m} m");
     // No noise at all gives the GT body back (to f32 skinning precision, 1e-5 world units).
     let zero = PerturbOptions { seed: 3, joint_noise_deg: 0.0, shape_noise: 0.0, translation_m: 0.0, scale_noise: 0.0 };
     let (_, m0) = perturb_body(&s.body, &zero).unwrap();

@@ -13,6 +13,8 @@ pub fn registry() -> Result<NodeRegistry, RegistryError> {
     econ_poisson::register(&mut registry)?;
     econ_body::register(&mut registry)?;
     econ_learned::register(&mut registry)?;
+    // After econ-body: both register the `body` artifact; econ-synth only ensures it.
+    econ_synth::register(&mut registry)?;
     registry.check()?;
     Ok(registry)
 }

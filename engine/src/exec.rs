@@ -80,7 +80,8 @@ pub struct NodeReport {
 pub struct RunReport {
     pub graph: String,
     pub secs: f64,
-    /// Wall time not spent inside node `run`s (keys, cache, scheduling, blob I/O).
+    /// Wall time during which no node `run` was executing (keys, cache, scheduling, blob
+    /// I/O, exports excluded).
     pub engine_overhead_secs: f64,
     pub nodes: Vec<NodeReport>,
 }
@@ -160,7 +161,8 @@ struct Ctx<'a> {
     pool: &'a rayon::ThreadPool,
     slots: Vec<Mutex<Slot>>,
     reports: Mutex<BTreeMap<usize, NodeReport>>,
-    node_secs: Mutex<f64>,
+    /// (start, end) of every node `run`, to tell node time from engine time.
+    node_intervals: Mutex<Vec<(Instant, Instant)>>,
 }
 
 /// Hashes the files named by a node's params.
@@ -255,7 +257,7 @@ pub fn run(
         pool: &pool,
         slots: (0..plan.nodes.len()).map(|_| Mutex::new(Slot { digests: None, values: None, status: None })).collect(),
         reports: Mutex::new(BTreeMap::new()),
-        node_secs: Mutex::new(0.0),
+        node_intervals: Mutex::new(Vec::new()),
     };
 
     // Dependency counting over the needed sub-graph.
@@ -328,8 +330,30 @@ pub fn run(
         })
         .collect();
     let secs = started.elapsed().as_secs_f64();
-    let node_secs = *ctx.node_secs.lock().unwrap();
-    Ok(RunReport { graph: plan.name.clone(), secs, engine_overhead_secs: (secs - node_secs).max(0.0), nodes })
+    let busy_secs = union_secs(ctx.node_intervals.into_inner().unwrap());
+    Ok(RunReport { graph: plan.name.clone(), secs, engine_overhead_secs: (secs - busy_secs).max(0.0), nodes })
+}
+
+/// Wall time during which at least one node was running.
+fn union_secs(mut intervals: Vec<(Instant, Instant)>) -> f64 {
+    intervals.sort();
+    let mut total = 0.0;
+    let mut current: Option<(Instant, Instant)> = None;
+    for (start, end) in intervals {
+        match &mut current {
+            Some((_, e)) if start <= *e => *e = (*e).max(end),
+            _ => {
+                if let Some((s, e)) = current {
+                    total += (e - s).as_secs_f64();
+                }
+                current = Some((start, end));
+            }
+        }
+    }
+    if let Some((s, e)) = current {
+        total += (e - s).as_secs_f64();
+    }
+    total
 }
 
 fn finish(ctx: &Ctx<'_>, i: usize, report: NodeReport) {
@@ -502,8 +526,9 @@ fn execute(ctx: &Ctx<'_>, i: usize, prepared: &Prepared) -> Result<(Values, KeyR
     let result = ctx.pool.install(|| {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.node.run(&ctx_node, n.params.as_ref(), &inputs)))
     });
-    let secs = started.elapsed().as_secs_f64();
-    *ctx.node_secs.lock().unwrap() += secs;
+    let ended = Instant::now();
+    let secs = (ended - started).as_secs_f64();
+    ctx.node_intervals.lock().unwrap().push((started, ended));
     let outputs = match result {
         Ok(Ok(o)) => o,
         Ok(Err(NodeError::Cancelled)) => return Err("cancelled".into()),

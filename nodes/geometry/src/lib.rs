@@ -10,6 +10,7 @@ mod error;
 mod vec3;
 
 pub mod bvh;
+pub mod cut;
 pub mod decimate;
 pub mod marching_cubes;
 pub mod metrics;
@@ -21,6 +22,7 @@ pub mod voxelize;
 pub mod topology;
 
 pub use bvh::{ClosestPoint, TriangleBvh, TriangleDistance};
+pub use cut::cut_near;
 pub use decimate::decimate;
 pub use error::GeometryError;
 pub use metrics::{distance_metrics, normal_image_error, DistanceMetricOptions, DistanceMetrics};

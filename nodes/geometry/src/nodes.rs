@@ -26,6 +26,7 @@ pub fn register_nodes(registry: &mut NodeRegistry) -> Result<(), RegistryError> 
     registry.register(DecimateNode)?;
     registry.register(SmoothNode)?;
     registry.register(ConcatNode)?;
+    registry.register(crate::cut::CutNearNode)?;
     registry.register(MarchingCubesNode)?;
     registry.register(VoxelizeNode)?;
     registry.register(SampleNode)?;

@@ -221,6 +221,10 @@ impl DepthMap {
     }
     fn export_to(&self, path: &Path, format: &str) -> Result<(), ExportError> {
         match format {
+            "npz" => crate::io::write_npz_f32(
+                path,
+                &[crate::io::NpzArray { name: "depth", shape: vec![self.height as u64, self.width as u64], data: &self.depth }],
+            ),
             "npy" => {
                 let d64: Vec<f64> = self.depth.iter().map(|&d| d as f64).collect();
                 crate::io::write_npy_f64(path, &[self.height as u64, self.width as u64], &d64)
@@ -249,7 +253,7 @@ impl DepthMap {
 impl ArtifactType for DepthMap {
     const TYPE_NAME: &'static str = "depth_map";
     const DOC: &'static str = "per-pixel depth (meaning in `kind`: world Z, axial pixels, or perspective up to scale), NaN outside";
-    const EXPORT_FORMATS: &'static [&'static str] = &["npy", "png16", "png"];
+    const EXPORT_FORMATS: &'static [&'static str] = &["npy", "npz", "png16", "png"];
     fn decode(d: &mut Decoder<'_>) -> Result<Self, DecodeError> {
         let (width, height) = (d.u32()?, d.u32()?);
         let kind = match d.u8()? {

@@ -155,6 +155,29 @@ fn write_npy<T: npyz::Serialize + npyz::AutoSerialize + Copy>(path: &Path, shape
     writer.finish().map_err(|e| ExportError::io(path, e))
 }
 
+/// One named float32 array of an `.npz` archive.
+pub struct NpzArray<'a> {
+    pub name: &'a str,
+    pub shape: Vec<u64>,
+    pub data: &'a [f32],
+}
+
+/// Writes an `.npz` (a zip of `.npy` members, deflated) that `numpy.load` reads.
+pub fn write_npz_f32(path: &Path, arrays: &[NpzArray<'_>]) -> Result<(), ExportError> {
+    let io = |e: std::io::Error| ExportError::io(path, e);
+    let zip_err = |e: zip::result::ZipError| ExportError::Other(format!("cannot write {}: {e}", path.display()));
+    let mut zip = zip::ZipWriter::new(create(path)?);
+    for a in arrays {
+        let mut npy = Vec::new();
+        let mut writer = npyz::WriteOptions::new().default_dtype().shape(&a.shape).writer(&mut npy).begin_nd().map_err(io)?;
+        writer.extend(a.data.iter().copied()).map_err(io)?;
+        writer.finish().map_err(io)?;
+        zip.start_file(format!("{}.npy", a.name), zip::write::SimpleFileOptions::default()).map_err(zip_err)?;
+        zip.write_all(&npy).map_err(io)?;
+    }
+    zip.finish().map_err(zip_err)?.flush().map_err(io)
+}
+
 pub fn write_npy_f32(path: &Path, shape: &[u64], data: &[f32]) -> Result<(), ExportError> {
     write_npy(path, shape, data)
 }
@@ -294,6 +317,21 @@ pub fn write_glb(path: &Path, mesh: &Mesh) -> Result<(), ExportError> {
 #[cfg(test)]
 mod tests {
     use super::to_c_order;
+
+    #[test]
+    fn npz_archives_hold_each_array_as_an_npy_member() {
+        let path = std::env::temp_dir().join(format!("econ-npz-{}.npz", std::process::id()));
+        let values = [1.0f32, 2.0, 3.0, 4.0];
+        super::write_npz_f32(&path, &[super::NpzArray { name: "depth", shape: vec![2, 2], data: &values }]).unwrap();
+        let mut archive = zip::ZipArchive::new(std::fs::File::open(&path).unwrap()).unwrap();
+        let mut member = archive.by_name("depth.npy").unwrap();
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut member, &mut bytes).unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), &[2, 2]);
+        assert_eq!(npy.into_vec::<f32>().unwrap(), values);
+        let _ = std::fs::remove_file(path);
+    }
 
     #[test]
     fn fortran_order_npy_data_is_reordered_to_row_major() {

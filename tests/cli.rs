@@ -2,37 +2,11 @@
 //! cache stats/gc/clear, four processes sharing one cache, and a kill in the middle of a run.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::time::Duration;
 
-struct Scratch(PathBuf);
-impl Scratch {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("econ-cli-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Scratch(p)
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.0.join(rel)
-    }
-    fn write(&self, rel: &str, text: &str) -> PathBuf {
-        let p = self.path(rel);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-}
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn econ(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_econ"));
-    c.current_dir(dir).arg("--toy-nodes");
-    c
-}
+mod common;
+use common::{econ_toy as econ, Scratch};
 
 fn ok(out: Output) -> String {
     assert!(out.status.success(), "exit {:?}\nstdout:\n{}\nstderr:\n{}", out.status, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
@@ -58,7 +32,7 @@ const CHAIN: &str = r#"(
 
 #[test]
 fn run_writes_outputs_and_run_json_then_hits_the_cache() {
-    let s = Scratch::new("run");
+    let s = Scratch::new("cli-run");
     s.write("g.ron", CHAIN);
     let stdout = ok(econ(&s.0).args(["run", "g.ron", "-q", "--jobs", "2"]).output().unwrap());
     assert!(stdout.contains("out/g/result.txt"), "{stdout}");
@@ -78,7 +52,7 @@ fn run_writes_outputs_and_run_json_then_hits_the_cache() {
 
 #[test]
 fn explain_says_which_nodes_rerun_and_why() {
-    let s = Scratch::new("explain");
+    let s = Scratch::new("cli-explain");
     s.write("g.ron", CHAIN);
     ok(econ(&s.0).args(["run", "g.ron", "-q"]).output().unwrap());
     let text = ok(econ(&s.0).args(["explain", "g.ron", "--set", "round.step=1.0"]).output().unwrap());
@@ -96,7 +70,7 @@ fn explain_says_which_nodes_rerun_and_why() {
 
 #[test]
 fn nodes_lists_every_kind_sorted_and_shows_one() {
-    let s = Scratch::new("nodes");
+    let s = Scratch::new("cli-nodes");
     let all = ok(econ(&s.0).arg("nodes").output().unwrap());
     let kinds: Vec<&str> = all.lines().filter(|l| !l.starts_with(' ') && !l.is_empty()).map(|l| l.split(' ').next().unwrap()).collect();
     assert_eq!(kinds, ["toy.add", "toy.const", "toy.fail", "toy.file", "toy.round", "toy.scale"]);
@@ -110,7 +84,7 @@ fn nodes_lists_every_kind_sorted_and_shows_one() {
 
 #[test]
 fn cache_stats_gc_and_clear_report_and_remove_entries() {
-    let s = Scratch::new("cache");
+    let s = Scratch::new("cli-cache");
     s.write("g.ron", CHAIN);
     ok(econ(&s.0).args(["run", "g.ron", "-q"]).output().unwrap());
     let stats = ok(econ(&s.0).args(["cache", "stats"]).output().unwrap());
@@ -127,7 +101,7 @@ fn cache_stats_gc_and_clear_report_and_remove_entries() {
 
 #[test]
 fn graph_dot_prints_nodes_and_edges() {
-    let s = Scratch::new("dot");
+    let s = Scratch::new("cli-dot");
     s.write("g.ron", CHAIN);
     let dot = ok(econ(&s.0).args(["graph", "dot", "g.ron"]).output().unwrap());
     assert!(dot.starts_with("digraph \"g\" {"));
@@ -145,7 +119,7 @@ const SLOW: &str = r#"(
 
 #[test]
 fn four_processes_sharing_a_cache_compute_each_key_once() {
-    let s = Scratch::new("concurrent");
+    let s = Scratch::new("cli-concurrent");
     s.write("g.ron", &SLOW.replace("DELAY", "1500"));
     let children: Vec<_> = (0..4)
         .map(|i| econ(&s.0).args(["run", "g.ron", "-q", "--cache", "shared", "--out"]).arg(format!("out{i}")).spawn().unwrap())
@@ -168,7 +142,7 @@ fn four_processes_sharing_a_cache_compute_each_key_once() {
 
 #[test]
 fn a_run_killed_midway_leaves_no_partial_artifacts_and_resumes() {
-    let s = Scratch::new("kill");
+    let s = Scratch::new("cli-kill");
     s.write("g.ron", &SLOW.replace("DELAY", "20000"));
     let mut child = econ(&s.0).args(["run", "g.ron", "-q", "--cache", "c", "--out", "o"]).spawn().unwrap();
     // Wait until `fast` is recorded, then kill during `slow`.
@@ -213,7 +187,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn a_failing_node_makes_the_run_exit_1_with_its_error() {
-    let s = Scratch::new("fail");
+    let s = Scratch::new("cli-fail");
     s.write("g.ron", r#"(nodes: { "a": (kind: "toy.const"), "bad": (kind: "toy.fail", params: (message: "no luck"), inputs: { x: "a.value" }) })"#);
     let out = econ(&s.0).args(["run", "g.ron", "-q"]).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
@@ -222,7 +196,7 @@ fn a_failing_node_makes_the_run_exit_1_with_its_error() {
 
 #[test]
 fn a_sweep_writes_a_results_table_with_a_row_per_variant() {
-    let s = Scratch::new("sweep");
+    let s = Scratch::new("cli-sweep");
     s.write("g.ron", CHAIN);
     s.write("s.ron", r#"(graph: "g.ron", axes: [(name: "a", param: "a.value", values: [1.0, 250.0]), (name: "mode", values: [(label: "ok"), (label: "broken", set: ["round.step=-1.0"])])], collect: ["result"])"#);
     let out = econ(&s.0).args(["sweep", "s.ron", "-q", "--out", "res"]).output().unwrap();

@@ -3,35 +3,11 @@
 //! `sbatch` it fails, unless ECON_SKIP_SLURM=1 opts out explicitly.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-struct Scratch(PathBuf);
-impl Scratch {
-    fn new(tag: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("econ-slurm-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Scratch(p)
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.0.join(rel)
-    }
-    fn write(&self, rel: &str, text: &str) {
-        std::fs::write(self.path(rel), text).unwrap();
-    }
-}
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn econ(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_econ"));
-    c.current_dir(dir).arg("--toy-nodes");
-    c
-}
+mod common;
+use common::{econ_toy as econ, Scratch};
 
 fn show(out: &Output) -> String {
     format!("exit {:?}\nstdout:\n{}\nstderr:\n{}", out.status, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
@@ -109,7 +85,7 @@ fn a_slurm_sweep_matches_the_local_one_computes_shared_prefixes_once_and_reports
         }
         panic!("{reason}: start the test cluster with `tools/slurm/start_test_cluster.sh` (as root), or set ECON_SKIP_SLURM=1 to skip this test explicitly");
     }
-    let s = Scratch::new("sweep");
+    let s = Scratch::new("slurm-sweep");
     s.write("g.ron", GRAPH);
     s.write("s.ron", SWEEP);
 

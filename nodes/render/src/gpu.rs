@@ -174,13 +174,7 @@ impl GpuRenderer {
         viewpoint: Viewpoint,
         vertex_normals: &[[f64; 3]],
     ) -> Result<Rendered, RenderError> {
-        if vertex_normals.len() != mesh.positions.len() {
-            return Err(RenderError::Mesh(format!(
-                "{} vertex normals for {} vertices",
-                vertex_normals.len(),
-                mesh.positions.len()
-            )));
-        }
+        crate::check_vertex_normals(mesh, vertex_normals)?;
         let map = ScreenMap::new(camera, viewpoint)?;
         let (width, height) = (map.width, map.height);
         let depth_kind = crate::view::depth_kind(camera);

@@ -130,15 +130,17 @@ pub fn render_view_cpu_with_normals(
     viewpoint: Viewpoint,
     vertex_normals: &[[f64; 3]],
 ) -> Result<Rendered, RenderError> {
-    if vertex_normals.len() != mesh.positions.len() {
-        return Err(RenderError::Mesh(format!(
-            "{} vertex normals for {} vertices",
-            vertex_normals.len(),
-            mesh.positions.len()
-        )));
-    }
+    check_vertex_normals(mesh, vertex_normals)?;
     let map = ScreenMap::new(camera, viewpoint)?;
     Ok(cpu::render_with_normals(mesh, &map, vertex_normals, view::depth_kind(camera)))
+}
+
+/// Precomputed normals must have one entry per vertex (both backends check this).
+pub(crate) fn check_vertex_normals(mesh: &Mesh, vertex_normals: &[[f64; 3]]) -> Result<(), RenderError> {
+    if vertex_normals.len() != mesh.positions.len() {
+        return Err(RenderError::Mesh(format!("{} vertex normals for {} vertices", vertex_normals.len(), mesh.positions.len())));
+    }
+    Ok(())
 }
 
 /// The yaw angles of ECON's `four` cameras: front (0,0,+100), (+100,0,0), back (0,0,−100),

@@ -249,7 +249,16 @@ fn load_sweep(path: &Path) -> Option<sweep::Sweep> {
 
 fn dispatch(cli: Cli) -> Result<i32> {
     let registry = if cli.toy_nodes { econ_engine::testing::registry() } else { builtin::registry() };
-    let registry = registry.context("registering the built-in nodes")?;
+    let mut registry = registry.context("registering the built-in nodes")?;
+    // The user's own SMPL-X file (licensed, never in graph files): fills `body.smplx`'s
+    // `model_file` wherever a graph leaves it out.
+    if !cli.toy_nodes
+        && let Some(path) = std::env::var_os("ECON_SMPLX")
+    {
+        registry
+            .set_param_default("body.smplx", "model_file", &path.to_string_lossy())
+            .context("ECON_SMPLX")?;
+    }
     // ONNX Runtime: `ORT_DYLIB_PATH` wins over the nodes' `onnxruntime` param (first load wins).
     if let Some(path) = std::env::var_os("ORT_DYLIB_PATH")
         && let Err(e) = econ_learned::init_onnxruntime(Path::new(&path))

@@ -566,6 +566,12 @@ pub fn validate(raw: &RawGraph, registry: &NodeRegistry) -> Result<Plan, Vec<Dia
                 Some(Ok(())) => resolved.push(Field { value, ..f.clone() }),
             }
         }
+        for (name, value) in registry.param_defaults(kind) {
+            if !seen.contains(name) {
+                let value = Value { kind: ValueKind::Str { value: value.to_string(), raw: format!("{value:?}") }, span: rn.id_span };
+                resolved.push(Field { name: name.to_string(), name_span: rn.id_span, value });
+            }
+        }
         let mut params = None;
         if diags.len() == n_before {
             let text = Value { kind: ValueKind::Struct { name: None, fields: resolved.clone() }, span: rn.id_span }.to_ron();

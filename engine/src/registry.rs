@@ -22,6 +22,8 @@ pub struct ArtifactInfo {
 pub enum RegistryError {
     #[error("node kind `{0}` is registered twice")]
     DuplicateKind(&'static str),
+    #[error("default for `{kind}.{param}`: {message}")]
+    BadParamDefault { kind: String, param: String, message: String },
     #[error("artifact type `{0}` is registered twice")]
     DuplicateArtifact(&'static str),
     #[error("node `{kind}` port `{port}` uses artifact type `{artifact}`, which is not registered")]
@@ -33,6 +35,11 @@ pub enum RegistryError {
 pub struct NodeRegistry {
     nodes: BTreeMap<&'static str, Arc<dyn ErasedNode>>,
     artifacts: BTreeMap<&'static str, ArtifactInfo>,
+    /// String values that stand in for params a graph leaves out, per (kind, param): how a
+    /// front end supplies machine-local settings (e.g. a licensed model's path from an
+    /// environment variable) without writing them into graph files. The value then enters
+    /// the params, and so the cache key, like any written param.
+    param_defaults: BTreeMap<(&'static str, String), String>,
 }
 
 fn decode_as<T: ArtifactType>(payload: &[u8]) -> Result<Arc<dyn Artifact>, DecodeError> {
@@ -96,6 +103,27 @@ impl NodeRegistry {
             }
         }
         Ok(())
+    }
+
+    /// Makes `value` (a string) the value of `kind`'s `param` wherever a graph leaves it out.
+    pub fn set_param_default(&mut self, kind: &str, param: &str, value: &str) -> Result<(), RegistryError> {
+        let bad = |message: String| RegistryError::BadParamDefault { kind: kind.to_string(), param: param.to_string(), message };
+        let Some(node) = self.nodes.get(kind) else { return Err(bad("no such node kind".into())) };
+        let kind = node.kind();
+        match node.check_param_field(param, &format!("{value:?}")) {
+            None => Err(bad("no such param".into())),
+            Some(Err(message)) => Err(bad(message)),
+            Some(Ok(())) => {
+                self.param_defaults.insert((kind, param.to_string()), value.to_string());
+                Ok(())
+            }
+        }
+    }
+
+    /// The stand-in values of `kind`'s params, sorted by param name.
+    pub fn param_defaults(&self, kind: &str) -> impl Iterator<Item = (&str, &str)> + '_ {
+        let kind = kind.to_string();
+        self.param_defaults.iter().filter(move |((k, _), _)| *k == kind).map(|((_, p), v)| (p.as_str(), v.as_str()))
     }
 
     pub fn node(&self, kind: &str) -> Option<&Arc<dyn ErasedNode>> {

@@ -25,6 +25,7 @@ pub use anny::{AnnyModel, AnnyPhenotype, AnnyPose, AnnyRestState};
 pub use artifacts::{Body, Keypoint, Keypoints};
 pub use body::{BodyFrame, BodyModel, BodyParams, PosedBody, Skinning};
 pub use smplx::{SmplxModel, SmplxParams};
+pub use nodes::crop_pixel_of_world;
 
 /// Errors loading or evaluating a body model.
 #[derive(Debug, thiserror::Error)]

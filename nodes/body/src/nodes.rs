@@ -50,6 +50,10 @@ fn frame_problem(frame: &str) -> Option<ParamProblem> {
     BodyFrame::parse(frame).is_none().then(|| ParamProblem::new("frame", format!("`{frame}` is not `model` or `world`")))
 }
 
+fn image_px_problem(image_px: u32) -> Option<ParamProblem> {
+    (image_px == 0).then(|| ParamProblem::new("image_px", "must be at least 1 pixel"))
+}
+
 fn scale_problem(scale: f64) -> Option<ParamProblem> {
     (!(scale.is_finite() && scale > 0.0)).then(|| ParamProblem::new("scale", "must be finite and > 0"))
 }
@@ -63,18 +67,30 @@ fn read_json<T: for<'de> Deserialize<'de> + Default>(ctx: &NodeContext<'_>, file
     serde_json::from_str(&text).map_err(|e| NodeError::file(&path, format!("not a valid params JSON: {e}")))
 }
 
-fn outputs(model: &dyn BodyModel, posed: &PosedBody, body: Body) -> Outputs {
+/// Continuous image coordinates (column, row) of a world-frame point in ECON's orthographic
+/// crop of `image_px` pixels per side: world [−1, 1]² covers the image, (0, 0) is the image's
+/// top-left corner and pixel (row i, col j) has its centre at (j + 0.5, i + 0.5).
+pub fn crop_pixel_of_world(position_in_world: [f64; 3], image_px: u32) -> [f64; 2] {
+    let half = image_px as f64 / 2.0;
+    [(position_in_world[0] + 1.0) * half, (1.0 - position_in_world[1]) * half]
+}
+
+fn outputs(model: &dyn BodyModel, posed: &PosedBody, body: Body, image_px: u32) -> Outputs {
     let mesh: Mesh = posed_mesh(model, posed, body.frame, body.params.scale);
     let keypoints = Keypoints {
         frame: body.frame.as_str().into(),
         keypoints: posed
             .keypoints
             .iter()
-            .map(|k| Keypoint {
-                name: k.name.clone(),
-                position_m: to_frame(model, k.position_m, body.frame, body.params.scale),
-                pixel: None,
-                confidence: 1.0,
+            .map(|k| {
+                let position_m = to_frame(model, k.position_m, body.frame, body.params.scale);
+                Keypoint {
+                    name: k.name.clone(),
+                    position_m,
+                    // Only the world frame has an image: the crop camera looks along −z.
+                    pixel: (body.frame == BodyFrame::World).then(|| crop_pixel_of_world(position_m, image_px)),
+                    confidence: 1.0,
+                }
             })
             .collect(),
     };
@@ -114,12 +130,15 @@ econ_engine::params! {
         frame: String = "world".to_string(),
         /// Uniform scale applied in the `world` frame.
         scale: f64 = 1.0,
+        /// Side of the square crop image the keypoints' 2D pixels refer to (`world` frame only;
+        /// world [−1, 1]² covers the image, as in ECON's 512² crop).
+        image_px: u32 = 512,
     }
 }
 
 impl Params for AnnyNodeParams {
     fn validate(&self) -> Vec<ParamProblem> {
-        frame_problem(&self.frame).into_iter().chain(scale_problem(self.scale)).collect()
+        frame_problem(&self.frame).into_iter().chain(scale_problem(self.scale)).chain(image_px_problem(self.image_px)).collect()
     }
     fn input_files(&self) -> Vec<(&'static str, &FilePath)> {
         if self.params_file.is_empty() { vec![] } else { vec![("params_file", &self.params_file)] }
@@ -131,7 +150,7 @@ pub struct AnnyNode;
 
 impl Node for AnnyNode {
     const KIND: &'static str = "body.anny";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Evaluates the embedded Anny body model (NAVER, Apache-2.0; MakeHuman CC0 assets) for a \
         phenotype and pose: posed mesh with region labels, 23 COCO-style keypoints and the body parameters.";
     type Params = AnnyNodeParams;
@@ -154,7 +173,7 @@ impl Node for AnnyNode {
         };
         let posed = model.evaluate(&body_params).map_err(|e| NodeError::invalid(e.to_string()))?;
         let body = body_artifact(model, &posed, body_params, frame);
-        Ok(outputs(model, &posed, body))
+        Ok(outputs(model, &posed, body, params.image_px))
     }
 }
 
@@ -171,12 +190,15 @@ econ_engine::params! {
         frame: String = "world".to_string(),
         /// Uniform scale applied in the `world` frame.
         scale: f64 = 1.0,
+        /// Side of the square crop image the keypoints' 2D pixels refer to (`world` frame only).
+        image_px: u32 = 512,
     }
 }
 
 impl Params for SmplxNodeParams {
     fn validate(&self) -> Vec<ParamProblem> {
-        let mut problems: Vec<ParamProblem> = frame_problem(&self.frame).into_iter().chain(scale_problem(self.scale)).collect();
+        let mut problems: Vec<ParamProblem> =
+            frame_problem(&self.frame).into_iter().chain(scale_problem(self.scale)).chain(image_px_problem(self.image_px)).collect();
         if self.model_file.is_empty() {
             problems.push(ParamProblem::new(
                 "model_file",
@@ -202,7 +224,7 @@ pub struct SmplxNode;
 
 impl Node for SmplxNode {
     const KIND: &'static str = "body.smplx";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Evaluates a user-supplied SMPL-X .npz (shape + expression blendshapes, joint regression, \
         pose correctives, LBS, PCA or full hand pose): posed mesh with regions derived from skinning weights, \
         joints + vertex keypoints and the body parameters.";
@@ -241,6 +263,6 @@ impl Node for SmplxNode {
         body.left_hand_pca = smplx_params.left_hand_pca;
         body.right_hand_pca = smplx_params.right_hand_pca;
         body.flat_hand_mean = smplx_params.flat_hand_mean;
-        Ok(outputs(&model, &posed, body))
+        Ok(outputs(&model, &posed, body, params.image_px))
     }
 }

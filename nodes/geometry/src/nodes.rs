@@ -390,6 +390,9 @@ econ_engine::params! {
         econ_n_samples: u64 = 1000,
         /// Triangles below this area (units²) count as their edges under ECON's protocol.
         econ_min_triangle_area: f64 = 5e-3,
+        /// Side of the four normal renders (0°, 90°, 180°, 270°; crop camera, world [−1, 1]²)
+        /// compared for `normal_l2`, ECON's 512. 0 skips the normal-image error.
+        normal_resolution_px: u32 = 512,
     }
 }
 impl Params for MeshMetricsParams {
@@ -404,6 +407,9 @@ impl Params for MeshMetricsParams {
         if !(self.cm_per_unit > 0.0 && self.cm_per_unit.is_finite()) {
             problems.push(ParamProblem::new("cm_per_unit", "must be positive"));
         }
+        if self.normal_resolution_px > econ_render::MAX_RESOLUTION {
+            problems.push(ParamProblem::new("normal_resolution_px", format!("at most {}", econ_render::MAX_RESOLUTION)));
+        }
         if !(self.econ_min_triangle_area >= 0.0) {
             problems.push(ParamProblem::new("econ_min_triangle_area", "must be non-negative"));
         }
@@ -415,8 +421,8 @@ impl Params for MeshMetricsParams {
 pub struct MeshMetricsNode;
 impl Node for MeshMetricsNode {
     const KIND: &'static str = "metrics.mesh";
-    const VERSION: u32 = 1;
-    const DOC: &'static str = "ECON's benchmark distances in cm: P2S (reference samples to prediction), Chamfer, Hausdorff, from exact point-to-triangle distances on dense seeded samples, plus P2S/Chamfer under ECON's 1000-sample edge-distance protocol.";
+    const VERSION: u32 = 2;
+    const DOC: &'static str = "ECON's benchmark in cm: P2S (reference samples to prediction), Chamfer, Hausdorff, from exact point-to-triangle distances on dense seeded samples, plus P2S/Chamfer under ECON's 1000-sample edge-distance protocol, and the normal-image error `normal_l2` over the four 0/90/180/270° views.";
     type Params = MeshMetricsParams;
     fn inputs() -> Vec<PortSpec> {
         vec![
@@ -425,7 +431,7 @@ impl Node for MeshMetricsNode {
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::required::<Metrics>("metrics", "chamfer_cm, p2s_cm, hausdorff_cm, *_econ")]
+        vec![PortSpec::required::<Metrics>("metrics", "chamfer_cm, p2s_cm, hausdorff_cm, *_econ, normal_l2")]
     }
     fn run(&self, ctx: &NodeContext<'_>, p: &MeshMetricsParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
         ctx.progress(0.0, "sampling and measuring distances");
@@ -436,8 +442,19 @@ impl Node for MeshMetricsNode {
             econ_n_samples: p.econ_n_samples as usize,
             econ_min_triangle_area: p.econ_min_triangle_area,
         };
-        let d = crate::distance_metrics(inputs.get::<Mesh>("mesh")?, inputs.get::<Mesh>("reference")?, &options)
-            .map_err(invalid)?;
+        let (mesh, reference) = (inputs.get::<Mesh>("mesh")?, inputs.get::<Mesh>("reference")?);
+        let d = crate::distance_metrics(mesh, reference, &options).map_err(invalid)?;
+        ctx.check_cancelled()?;
+        let normal_l2 = if p.normal_resolution_px > 0 {
+            ctx.progress(0.8, "rendering the four normal views");
+            let (predicted, truth) = rayon::join(
+                || econ_render::render_four_views(mesh, p.normal_resolution_px),
+                || econ_render::render_four_views(reference, p.normal_resolution_px),
+            );
+            Some(crate::normal_image_error(&predicted, &truth).map_err(invalid)?)
+        } else {
+            None
+        };
         let mut metrics = Metrics::default();
         metrics.insert("chamfer_cm", d.chamfer_cm);
         metrics.insert("p2s_cm", d.p2s_cm);
@@ -445,6 +462,9 @@ impl Node for MeshMetricsNode {
         metrics.insert("hausdorff_cm", d.hausdorff_cm);
         metrics.insert("chamfer_cm_econ", d.chamfer_cm_econ);
         metrics.insert("p2s_cm_econ", d.p2s_cm_econ);
+        if let Some(e) = normal_l2 {
+            metrics.insert("normal_l2", e);
+        }
         metrics.insert("n_samples", p.n_samples as f64);
         Ok(Outputs::new().with("metrics", metrics))
     }

@@ -69,9 +69,46 @@ fn metrics_node_reports_centimetres_under_both_protocols() {
     let out = run(&registry, "metrics.mesh", "(n_samples: 5000)", inputs).unwrap();
     let metrics = out.get::<Metrics>("metrics").unwrap();
     assert!((metrics.values["p2s_cm"] - 1.0).abs() < 1e-4);
-    for key in ["chamfer_cm", "chamfer_cm_econ", "p2s_cm_econ", "hausdorff_cm"] {
+    for key in ["chamfer_cm", "chamfer_cm_econ", "p2s_cm_econ", "hausdorff_cm", "normal_l2"] {
         assert!(metrics.values.contains_key(key), "{key}");
     }
+}
+
+fn scaled(mesh: &Mesh, scale: f32, shift: [f32; 3]) -> Mesh {
+    let mut out = mesh.clone();
+    for p in &mut out.positions {
+        *p = [0, 1, 2].map(|a| p[a] * scale + shift[a]);
+    }
+    out
+}
+
+#[test]
+fn normal_l2_is_zero_for_equal_meshes_and_pi_over_8_for_a_sphere_against_empty_views() {
+    let registry = registry();
+    let sphere = scaled(&icosphere(5), 0.5, [0.0; 3]);
+    let mut inputs = Inputs::default();
+    inputs.insert("mesh", sphere.clone());
+    inputs.insert("reference", sphere.clone());
+    let same = run(&registry, "metrics.mesh", "(n_samples: 2000, normal_resolution_px: 256)", inputs).unwrap();
+    assert_eq!(same.get::<Metrics>("metrics").unwrap().values["normal_l2"], 0.0);
+
+    // Against a reference outside every view, each disk pixel errs by ‖n − b‖² = 2 − 2 n·b with
+    // b = −(1,1,1)/√3. Over a view's disk, mean n along the view axis is ±2/3 (toward the
+    // camera), so the four views average 2; the disk covers π·0.5²/4 of each view: π/8.
+    let mut inputs = Inputs::default();
+    inputs.insert("mesh", sphere.clone());
+    inputs.insert("reference", scaled(&sphere, 1.0, [0.0, 10.0, 0.0]));
+    let out = run(&registry, "metrics.mesh", "(n_samples: 2000, normal_resolution_px: 256)", inputs).unwrap();
+    let normal_l2 = out.get::<Metrics>("metrics").unwrap().values["normal_l2"];
+    let expected = std::f64::consts::PI / 8.0;
+    assert!((normal_l2 / expected - 1.0).abs() < 0.01, "normal_l2 {normal_l2} vs π/8 {expected}");
+
+    // 0 switches the renders off.
+    let mut inputs = Inputs::default();
+    inputs.insert("mesh", sphere.clone());
+    inputs.insert("reference", sphere);
+    let off = run(&registry, "metrics.mesh", "(n_samples: 2000, normal_resolution_px: 0)", inputs).unwrap();
+    assert!(!off.get::<Metrics>("metrics").unwrap().values.contains_key("normal_l2"));
 }
 
 #[test]

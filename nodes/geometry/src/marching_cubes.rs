@@ -73,9 +73,6 @@ pub fn marching_cubes(grid: ScalarGridView<'_>, iso: f32, inside_is: InsideIs) -
     if nx < 2 || ny < 2 || nz < 2 {
         return Ok(Mesh::default());
     }
-    if grid.values.par_chunks(1 << 16).any(|c| c.iter().any(|v| !v.is_finite())) {
-        return Err(GeometryError::InvalidGrid("grid holds a non-finite value".into()));
-    }
     let n_layers = nz - 1;
     let n_slabs = (rayon::current_num_threads() * 4).clamp(1, n_layers.div_ceil(2).max(1));
     let slab_bounds: Vec<(usize, usize)> =
@@ -85,6 +82,11 @@ pub fn marching_cubes(grid: ScalarGridView<'_>, iso: f32, inside_is: InsideIs) -
         .par_iter()
         .map(|&(k0, k1)| extract_slab(&grid, iso, inside_is, tables, k0, k1, k1 == n_layers))
         .collect();
+    // Every value is classified once per slab anyway, so the finiteness check rides along
+    // (a separate pass cost as much as the classification).
+    if slabs.iter().any(|s| s.saw_non_finite) {
+        return Err(GeometryError::InvalidGrid("grid holds a non-finite value".into()));
+    }
     let mut vertex_offsets = Vec::with_capacity(slabs.len() + 1);
     let mut total = 0u32;
     for s in &slabs {
@@ -121,6 +123,7 @@ const NONE: u32 = u32::MAX;
 struct SlabOutput {
     positions: Vec<[f32; 3]>,
     triangles: Vec<[u32; 3]>,
+    saw_non_finite: bool,
 }
 
 /// Per-row summary of a slice: all outside, all inside, or mixed.
@@ -131,6 +134,11 @@ const ROW_MIXED: u8 = 2;
 struct Slice {
     inside: Vec<u8>,
     row_state: Vec<u8>,
+    /// Per row, the last vertex of its leading run of equal classes (`nx − 1` for a uniform
+    /// row) and the first vertex of its trailing run (0 for a uniform row): Flying Edges'
+    /// trim, so work on a row stays between its first and last crossing.
+    run_end_left: Vec<u32>,
+    run_start_right: Vec<u32>,
     /// Vertex id of the x edge (i, j)–(i+1, j); valid only where that edge is crossed.
     edge_x: Vec<u32>,
     /// Vertex id of the y edge (i, j)–(i, j+1); valid only where that edge is crossed.
@@ -139,8 +147,52 @@ struct Slice {
 
 impl Slice {
     fn new(nx: usize, ny: usize) -> Self {
-        Slice { inside: vec![0; nx * ny], row_state: vec![0; ny], edge_x: vec![NONE; nx * ny], edge_y: vec![NONE; nx * ny] }
+        Slice {
+            inside: vec![0; nx * ny],
+            row_state: vec![0; ny],
+            run_end_left: vec![0; ny],
+            run_start_right: vec![0; ny],
+            edge_x: vec![NONE; nx * ny],
+            edge_y: vec![NONE; nx * ny],
+        }
     }
+
+    /// Vertices `start..end` of row `a` (this slice) and row `b` (of `other`) where their
+    /// classes can differ; outside it both rows sit in runs that agree.
+    #[inline]
+    fn differing_span(&self, a: usize, other: &Slice, b: usize, nx: usize) -> (usize, usize) {
+        let start = if self.inside[a * nx] == other.inside[b * nx] {
+            self.run_end_left[a].min(other.run_end_left[b]) as usize + 1
+        } else {
+            0
+        };
+        let end = if self.inside[a * nx + nx - 1] == other.inside[b * nx + nx - 1] {
+            self.run_start_right[a].max(other.run_start_right[b]) as usize
+        } else {
+            nx
+        };
+        (start, end.max(start))
+    }
+}
+
+/// Cells `start..end` of the cell row between rows `j`, `j + 1` of `lower` and `upper` that
+/// can be mixed; the rest lie in runs whose eight corners agree.
+#[inline]
+fn mixed_cell_span(lower: &Slice, upper: &Slice, j: usize, nx: usize) -> (usize, usize) {
+    let rows = [(lower, j), (lower, j + 1), (upper, j), (upper, j + 1)];
+    let first = lower.inside[j * nx];
+    let last = lower.inside[j * nx + nx - 1];
+    let start = if rows.iter().all(|(s, r)| s.inside[r * nx] == first) {
+        rows.iter().map(|(s, r)| s.run_end_left[*r]).min().unwrap_or(0) as usize
+    } else {
+        0
+    };
+    let end = if rows.iter().all(|(s, r)| s.inside[r * nx + nx - 1] == last) {
+        rows.iter().map(|(s, r)| s.run_start_right[*r]).max().unwrap_or(0) as usize
+    } else {
+        nx - 1
+    };
+    (start, end.min(nx - 1).max(start))
 }
 
 struct SlabContext<'g, 'v> {
@@ -150,10 +202,12 @@ struct SlabContext<'g, 'v> {
 }
 
 impl SlabContext<'_, '_> {
-    fn classify(&self, k: usize, slice: &mut Slice) {
+    /// Classifies slice `k`; returns false when it holds a non-finite value.
+    fn classify(&self, k: usize, slice: &mut Slice) -> bool {
         let [nx, ny, _] = self.grid.dims;
         let values = &self.grid.values[k * nx * ny..(k + 1) * nx * ny];
         let iso = self.iso;
+        let mut n_finite = 0usize;
         for j in 0..ny {
             let row = &values[j * nx..(j + 1) * nx];
             let out = &mut slice.inside[j * nx..(j + 1) * nx];
@@ -163,12 +217,14 @@ impl SlabContext<'_, '_> {
                     for (o, &v) in out.iter_mut().zip(row) {
                         *o = (v < iso) as u8;
                         n_inside += *o as usize;
+                        n_finite += v.is_finite() as usize;
                     }
                 }
                 InsideIs::Above => {
                     for (o, &v) in out.iter_mut().zip(row) {
                         *o = (v > iso) as u8;
                         n_inside += *o as usize;
+                        n_finite += v.is_finite() as usize;
                     }
                 }
             }
@@ -179,7 +235,18 @@ impl SlabContext<'_, '_> {
             } else {
                 ROW_MIXED
             };
+            if slice.row_state[j] == ROW_MIXED {
+                let (first, last) = (out[0], out[nx - 1]);
+                let leading = out.iter().position(|&v| v != first).unwrap_or(nx);
+                let trailing_start = out.iter().rposition(|&v| v != last).map_or(0, |p| p + 1);
+                slice.run_end_left[j] = (leading - 1) as u32;
+                slice.run_start_right[j] = trailing_start as u32;
+            } else {
+                slice.run_end_left[j] = (nx - 1) as u32;
+                slice.run_start_right[j] = 0;
+            }
         }
+        n_finite == nx * ny
     }
 
     #[inline]
@@ -214,13 +281,24 @@ impl SlabContext<'_, '_> {
                 continue;
             }
             let base = j * nx;
-            for i in 0..nx {
+            // x edges L..R−1 of this row; y edges where rows j and j + 1 can differ. Ids are
+            // assigned in vertex order (x edge before y edge at each vertex), as before the trim.
+            let (x_start, x_end) =
+                if do_x { (slice.run_end_left[j] as usize, slice.run_start_right[j] as usize) } else { (0, 0) };
+            let (y_start, y_end) = if do_y { slice.differing_span(j, slice, j + 1, nx) } else { (0, 0) };
+            let (lo, hi) = match (x_start < x_end, y_start < y_end) {
+                (true, true) => (x_start.min(y_start), x_end.max(y_end)),
+                (true, false) => (x_start, x_end),
+                (false, true) => (y_start, y_end),
+                (false, false) => continue,
+            };
+            for i in lo..hi {
                 let here = slice.inside[base + i];
-                if do_x && i + 1 < nx && here != slice.inside[base + i + 1] {
+                if i + 1 < nx && i >= x_start && i < x_end && here != slice.inside[base + i + 1] {
                     let t = self.crossing(values[base + i], values[base + i + 1]);
                     slice.edge_x[base + i] = push([o[0] + (i as f32 + t) * s[0], y, z], positions);
                 }
-                if do_y && here != slice.inside[base + nx + i] {
+                if i >= y_start && i < y_end && here != slice.inside[base + nx + i] {
                     let t = self.crossing(values[base + i], values[base + nx + i]);
                     slice.edge_y[base + i] = push([o[0] + i as f32 * s[0], y + t * s[1], z], positions);
                 }
@@ -243,7 +321,8 @@ impl SlabContext<'_, '_> {
             }
             let y = o[1] + j as f32 * s[1];
             let base = j * nx;
-            for i in 0..nx {
+            let (start, end) = lower.differing_span(j, upper, j, nx);
+            for i in start..end {
                 if lower.inside[base + i] != upper.inside[base + i] {
                     let t = self.crossing(values_lower[base + i], values_upper[base + i]);
                     positions.push([o[0] + i as f32 * s[0], y, z + t * s[2]]);
@@ -261,7 +340,8 @@ impl SlabContext<'_, '_> {
                 continue;
             }
             let (r0, r1) = (j * nx, (j + 1) * nx);
-            for i in 0..nx - 1 {
+            let (start, end) = mixed_cell_span(lower, upper, j, nx);
+            for i in start..end {
                 let case = lower.inside[r0 + i]
                     | lower.inside[r0 + i + 1] << 1
                     | lower.inside[r1 + i] << 2
@@ -316,17 +396,17 @@ fn extract_slab(
     let mut lower = Slice::new(nx, ny);
     let mut upper = Slice::new(nx, ny);
     let mut edge_z = vec![NONE; nx * ny];
-    ctx.classify(k0, &mut lower);
+    let mut all_finite = ctx.classify(k0, &mut lower);
     ctx.emit_xy(k0, &mut lower, true, &mut positions);
     for k in k0..k1 {
-        ctx.classify(k + 1, &mut upper);
+        all_finite &= ctx.classify(k + 1, &mut upper);
         ctx.emit_z(k, &lower, &upper, &mut edge_z, &mut positions);
         let own = k + 1 < k1 || owns_last_slice;
         ctx.emit_xy(k + 1, &mut upper, own, &mut positions);
         ctx.triangulate(&lower, &upper, &edge_z, tables, &mut triangles);
         std::mem::swap(&mut lower, &mut upper);
     }
-    SlabOutput { positions, triangles }
+    SlabOutput { positions, triangles, saw_non_finite: !all_finite }
 }
 
 /// Triangles (as cube-edge indices 0..12) for each of the 256 corner configurations.
@@ -503,6 +583,53 @@ fn triangulate_loop(polygon: &[usize], out: &mut Vec<[usize; 3]>) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Brute force over every cell and edge: the trimmed extraction must find exactly the
+    /// crossed edges and the table's triangles of every mixed cell, also where a field's
+    /// border is inside (rows whose two ends disagree) and runs start or end mid-row.
+    #[test]
+    fn trimmed_rows_find_every_crossed_edge_and_mixed_cell_of_random_fields() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for trial in 0..40 {
+            let dims = [2 + (next() % 9) as usize, 2 + (next() % 7) as usize, 2 + (next() % 5) as usize];
+            let n = dims[0] * dims[1] * dims[2];
+            // Sparse, clustered and dense fields: long uniform runs as well as noise.
+            let density = [0.05, 0.5, 0.95][trial % 3];
+            let values: Vec<f32> = (0..n).map(|_| if (next() % 1000) as f64 / 1000.0 < density { -1.0 } else { 1.0 }).collect();
+            let grid = ScalarGridView { values: &values, dims, origin: [0.0; 3], spacing: [1.0; 3] };
+            let mesh = marching_cubes(grid, 0.0, InsideIs::Below).unwrap();
+            let inside = |i: usize, j: usize, k: usize| (values[(k * dims[1] + j) * dims[0] + i] < 0.0) as u8;
+            let mut crossed = 0;
+            let mut n_triangles = 0;
+            for k in 0..dims[2] {
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        let here = inside(i, j, k);
+                        crossed += (i + 1 < dims[0] && here != inside(i + 1, j, k)) as usize;
+                        crossed += (j + 1 < dims[1] && here != inside(i, j + 1, k)) as usize;
+                        crossed += (k + 1 < dims[2] && here != inside(i, j, k + 1)) as usize;
+                        if i + 1 < dims[0] && j + 1 < dims[1] && k + 1 < dims[2] {
+                            let mut case = 0u8;
+                            for c in 0..8 {
+                                case |= inside(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2)) << c;
+                            }
+                            n_triangles += case_table().triangles(case).len();
+                        }
+                    }
+                }
+            }
+            assert_eq!(mesh.positions.len(), crossed, "trial {trial} dims {dims:?}");
+            assert_eq!(mesh.triangles.len(), n_triangles, "trial {trial} dims {dims:?}");
+            let n_vertices = mesh.positions.len() as u32;
+            assert!(mesh.triangles.iter().flatten().all(|&v| v < n_vertices), "trial {trial}");
+        }
+    }
 
     #[test]
     fn every_case_uses_each_crossed_edge_in_exactly_one_closed_loop() {

@@ -72,6 +72,18 @@ struct Candidate {
     stamp_u: u32,
     stamp_v: u32,
 }
+
+impl Candidate {
+    fn new(cost: f64, u: u32, v: u32, stamp_u: u32, stamp_v: u32) -> Self {
+        Candidate { cost, u, v, stamp_u, stamp_v }
+    }
+    fn u(&self) -> u32 {
+        self.u
+    }
+    fn v(&self) -> u32 {
+        self.v
+    }
+}
 impl PartialEq for Candidate {
     fn eq(&self, o: &Self) -> bool {
         self.cmp(o) == Ordering::Equal
@@ -142,7 +154,7 @@ impl Decimator {
             return;
         }
         let (cost, _) = self.plan(u, v);
-        self.heap.push(Candidate { cost, u, v, stamp_u: self.stamp[u as usize], stamp_v: self.stamp[v as usize] });
+        self.heap.push(Candidate::new(cost, u, v, self.stamp[u as usize], self.stamp[v as usize]));
     }
 
     /// Tries to collapse v into u; returns the number of faces removed.
@@ -202,16 +214,12 @@ impl Decimator {
         }
         self.positions[u as usize] = target;
         self.quadrics[u as usize] = self.quadrics[u as usize].add(&self.quadrics[v as usize]);
+        // Only u moved and only u's quadric changed, so only the edges at u get new costs:
+        // re-stamping u and v invalidates their queued edges, the rest stay valid.
         self.stamp[u as usize] += 1;
         self.stamp[v as usize] += 1;
         for w in self.neighbours(u) {
-            self.stamp[w as usize] += 1;
-        }
-        // Every edge touching a re-stamped vertex is re-queued (duplicates are harmless).
-        for w in self.neighbours(u) {
-            for x in self.neighbours(w) {
-                self.push(w.min(x), w.max(x));
-            }
+            self.push(u.min(w), u.max(w));
         }
         shared.len()
     }
@@ -289,12 +297,32 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
         d.push(a, b);
     }
     let mut n_faces = d.face_alive.iter().filter(|a| **a).count();
-    while n_faces > target_faces {
-        let Some(c) = d.heap.pop() else { break };
-        if c.stamp_u != d.stamp[c.u as usize] || c.stamp_v != d.stamp[c.v as usize] {
-            continue;
+    // A collapse refused now (link condition, a flip) may become legal once its
+    // neighbourhood changes: refused edges wait in `deferred` and are queued again whenever
+    // the heap runs dry, until a full round collapses nothing.
+    let mut deferred: Vec<Candidate> = Vec::new();
+    loop {
+        let n_faces_before_round = n_faces;
+        while n_faces > target_faces {
+            let Some(c) = d.heap.pop() else { break };
+            let (u, v) = (c.u(), c.v());
+            if c.stamp_u != d.stamp[u as usize] || c.stamp_v != d.stamp[v as usize] {
+                continue;
+            }
+            let removed = d.collapse(u, v);
+            if removed == 0 {
+                deferred.push(c);
+            }
+            n_faces -= removed;
         }
-        n_faces -= d.collapse(c.u, c.v);
+        if n_faces <= target_faces || n_faces == n_faces_before_round || deferred.is_empty() {
+            break;
+        }
+        for c in deferred.drain(..) {
+            if c.stamp_u == d.stamp[c.u() as usize] && c.stamp_v == d.stamp[c.v() as usize] {
+                d.heap.push(c);
+            }
+        }
     }
     let mut out = mesh.clone();
     out.positions = d.positions.iter().map(|&p| to_f32(p)).collect();

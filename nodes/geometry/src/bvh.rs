@@ -44,6 +44,8 @@ pub struct TriangleBvh {
     corners: Vec<[V3; 3]>,
     area: Vec<f64>,
     face_idx: Vec<u32>,
+    /// Inverse of `face_idx`: where each input triangle sits in the leaf order.
+    slot_of_face: Vec<u32>,
     nodes: Vec<BvhNode>,
 }
 
@@ -63,13 +65,46 @@ impl TriangleBvh {
         build(&corners_in_order, &centroids, &mut order, 0, &mut nodes);
         let corners: Vec<[V3; 3]> = order.iter().map(|&f| corners_in_order[f as usize]).collect();
         let area = corners.iter().map(|c| 0.5 * norm(cross(sub(c[1], c[0]), sub(c[2], c[0])))).collect();
-        Ok(TriangleBvh { corners, area, face_idx: order, nodes })
+        let mut slot_of_face = vec![0u32; order.len()];
+        for (slot, &f) in order.iter().enumerate() {
+            slot_of_face[f as usize] = slot as u32;
+        }
+        Ok(TriangleBvh { corners, area, face_idx: order, slot_of_face, nodes })
     }
 
     /// The nearest point of the surface to `query`.
     pub fn closest_point(&self, query: [f64; 3], mode: TriangleDistance) -> ClosestPoint {
+        self.closest_point_near(query, mode, u32::MAX)
+    }
+
+    /// [`closest_point`](Self::closest_point), seeded with triangle `hint_face` (an input face
+    /// index; out of range = no hint): for coherent queries — neighbouring grid samples — the
+    /// previous answer is nearly the answer, so the traversal prunes almost every box at once.
+    /// The result is the same as without the hint (ties may pick another face at equal distance).
+    pub fn closest_point_near(&self, query: [f64; 3], mode: TriangleDistance, hint_face: u32) -> ClosestPoint {
+        self.search(query, mode, hint_face, f64::INFINITY)
+            .expect("an unbounded search over a non-empty mesh always finds a triangle")
+    }
+
+    /// The nearest surface point if one lies closer than `max_distance`, else `None`; the
+    /// bound prunes the traversal from the start. `hint_face` as for
+    /// [`closest_point_near`](Self::closest_point_near).
+    pub fn closest_point_within(&self, query: [f64; 3], mode: TriangleDistance, hint_face: u32, max_distance: f64) -> Option<ClosestPoint> {
+        self.search(query, mode, hint_face, max_distance * max_distance)
+    }
+
+    fn search(&self, query: [f64; 3], mode: TriangleDistance, hint_face: u32, bound_d2: f64) -> Option<ClosestPoint> {
         let mut best = ClosestPoint { distance: f64::INFINITY, point: [f64::NAN; 3], face_idx: u32::MAX };
-        let mut best_d2 = f64::INFINITY;
+        let mut best_d2 = bound_d2;
+        if let Some(&slot) = self.slot_of_face.get(hint_face as usize) {
+            let point = self.closest_on_slot(slot as usize, query, mode);
+            let d = sub(point, query);
+            let d2 = dot(d, d);
+            if d2 < best_d2 {
+                best_d2 = d2;
+                best = ClosestPoint { distance: 0.0, point, face_idx: hint_face };
+            }
+        }
         let mut stack: Vec<u32> = Vec::with_capacity(64);
         stack.push(0);
         while let Some(n) = stack.pop() {
@@ -79,13 +114,7 @@ impl TriangleBvh {
             }
             if node.count > 0 {
                 for t in node.start_or_right as usize..(node.start_or_right + node.count) as usize {
-                    let c = &self.corners[t];
-                    let point = match mode {
-                        TriangleDistance::EdgesBelowArea { min_triangle_area } if self.area[t] < min_triangle_area => {
-                            closest_point_on_edges(query, c)
-                        }
-                        _ => closest_point_on_triangle(query, c[0], c[1], c[2]),
-                    };
+                    let point = self.closest_on_slot(t, query, mode);
                     let d = sub(point, query);
                     let d2 = dot(d, d);
                     if d2 < best_d2 {
@@ -106,8 +135,22 @@ impl TriangleBvh {
                 }
             }
         }
+        if best.face_idx == u32::MAX {
+            return None;
+        }
         best.distance = best_d2.sqrt();
-        best
+        Some(best)
+    }
+
+    #[inline]
+    fn closest_on_slot(&self, t: usize, query: V3, mode: TriangleDistance) -> V3 {
+        let c = &self.corners[t];
+        match mode {
+            TriangleDistance::EdgesBelowArea { min_triangle_area } if self.area[t] < min_triangle_area => {
+                closest_point_on_edges(query, c)
+            }
+            _ => closest_point_on_triangle(query, c[0], c[1], c[2]),
+        }
     }
 
     /// Unsigned distances of many points (in parallel), in the input order.

@@ -162,8 +162,15 @@ impl<'a> ClothedField<'a> {
         out
     }
 
-    fn signed_body_distance(&self, p: V3) -> (f64, u32) {
-        let cp = self.bvh.closest_point(p, TriangleDistance::Exact);
+    /// Signed distance to the body and the nearest body vertex; `hint_face` carries the last
+    /// query's nearest triangle (coherent grid order makes it nearly the answer).
+    fn signed_body_distance(&self, p: V3, hint_face: &mut u32) -> (f64, u32) {
+        let cp = self.bvh.closest_point_near(p, TriangleDistance::Exact, *hint_face);
+        self.signed_from_closest(p, cp, hint_face)
+    }
+
+    fn signed_from_closest(&self, p: V3, cp: econ_geometry::ClosestPoint, hint_face: &mut u32) -> (f64, u32) {
+        *hint_face = cp.face_idx;
         let tri = self.body.mesh.triangles[cp.face_idx as usize];
         let corners = tri.map(|v| self.body.mesh.positions[v as usize].map(|x| x as f64));
         let (w0, w1, w2) = barycentric(cp.point, corners[0], corners[1], corners[2]);
@@ -215,7 +222,78 @@ impl<'a> ClothedField<'a> {
 
     /// The field at a point (world-aligned metres).
     pub fn sample(&self, p: V3) -> Sample {
-        let (d_body, vertex) = self.signed_body_distance(p);
+        let mut no_hint = u32::MAX;
+        self.sample_near(p, &mut no_hint)
+    }
+
+    /// The largest offset any garment layer puts on the body (thickness plus the wrinkles'
+    /// peak, `2·amplitude`).
+    fn max_layer_offset_m(&self) -> f64 {
+        self.outfit
+            .layers
+            .iter()
+            .map(|l| l.thickness_m + 2.0 * (l.wrinkle_base_m + l.wrinkle_joint_m))
+            .fold(0.0, f64::max)
+    }
+
+    /// The field value alone, exactly [`sample_near`](Self::sample_near)'s, but with the body
+    /// query bounded where a skirt makes it irrelevant: outside the body, farther than
+    /// `v_skirt + blend + max offset`, the body layer cannot change `smooth_min(body, skirt)`
+    /// (the polynomial smooth min returns the smaller argument exactly once the two differ by
+    /// the blend radius). Points inside the body are always within `inside_radius_m` of its
+    /// surface (a bound on the body's inscribed radius), so the search radius never drops
+    /// below it and the sign is never lost.
+    ///
+    /// Also returns the signed body distance when the search found the body.
+    pub fn value_near(&self, p: V3, hint_face: &mut u32, inside_radius_m: f64) -> (f64, Option<f64>) {
+        let Some(s) = &self.skirt else {
+            let (sample, d_body) = self.sample_with_body_distance(p, hint_face);
+            return (sample.value, Some(d_body));
+        };
+        let v_skirt = self.skirt_value(s, p);
+        let radius = (v_skirt + self.blend_m + self.max_layer_offset_m()).max(inside_radius_m);
+        let (mut value, d_body) = match self.bvh.closest_point_within(p, TriangleDistance::Exact, *hint_face, radius) {
+            Some(cp) => {
+                let (d_body, vertex) = self.signed_from_closest(p, cp, hint_face);
+                let (offset, _) = self.layer_offset(vertex as usize);
+                (smooth_min(d_body - offset, v_skirt, self.blend_m), Some(d_body))
+            }
+            None => (v_skirt, None),
+        };
+        if let Some(h) = &self.hair {
+            value = smooth_min(value, self.hair_value(h, p), self.blend_m);
+        }
+        (value, d_body)
+    }
+
+    /// A bound on how deep inside the body any point can be: half the body's smallest
+    /// bounding-box extent (from inside, the nearest box face is at most that far, and the
+    /// surface lies before it).
+    pub fn inside_radius_bound_m(&self) -> f64 {
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in &self.body.mesh.positions {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a] as f64);
+                hi[a] = hi[a].max(p[a] as f64);
+            }
+        }
+        (0..3).map(|a| 0.5 * (hi[a] - lo[a])).fold(f64::INFINITY, f64::min)
+    }
+
+    /// [`sample_near`](Self::sample_near) plus the signed body distance it used.
+    fn sample_with_body_distance(&self, p: V3, hint_face: &mut u32) -> (Sample, f64) {
+        let (d_body, vertex) = self.signed_body_distance(p, hint_face);
+        (self.finish_sample(p, d_body, vertex), d_body)
+    }
+
+    /// [`sample`](Self::sample) for a run of neighbouring points: `hint_face` starts at
+    /// `u32::MAX` and carries the nearest body triangle from one point to the next.
+    pub fn sample_near(&self, p: V3, hint_face: &mut u32) -> Sample {
+        let (d_body, vertex) = self.signed_body_distance(p, hint_face);
+        self.finish_sample(p, d_body, vertex)
+    }
+
+    fn finish_sample(&self, p: V3, d_body: f64, vertex: u32) -> Sample {
         let (offset, layer_label) = self.layer_offset(vertex as usize);
         let mut value = d_body - offset;
         let mut label = layer_label;
@@ -266,8 +344,9 @@ pub struct SampledGrid {
 }
 
 /// Samples `field` on a grid over `[min, max]` at `spacing_m`: exactly on a grid `STRIDE`
-/// times coarser, then exactly wherever a coarse cell may hold the surface (all its corners
-/// within `band_factor` coarse diagonals), trilinearly elsewhere (where the sign is certain).
+/// times coarser, then in two halving steps exactly wherever a cell of the level above may
+/// hold the surface (a corner within 1.5 of its diagonals), trilinearly elsewhere (where the
+/// sign is certain).
 pub fn sample_grid(field: &ClothedField<'_>, min: V3, max: V3, spacing_m: f64, cancel: &dyn Fn() -> bool) -> Option<SampledGrid> {
     const STRIDE: usize = 4;
     let dims: [usize; 3] = std::array::from_fn(|a| ((max[a] - min[a]) / spacing_m).ceil() as usize + 1);
@@ -275,34 +354,79 @@ pub fn sample_grid(field: &ClothedField<'_>, min: V3, max: V3, spacing_m: f64, c
     let coarse_spacing = spacing_m * STRIDE as f64;
     let position = |i: usize, j: usize, k: usize, h: f64| [min[0] + i as f64 * h, min[1] + j as f64 * h, min[2] + k as f64 * h];
     let n_coarse = coarse_dims[0] * coarse_dims[1] * coarse_dims[2];
-    let coarse: Vec<f64> = (0..n_coarse)
+    // One coarse layer per task, sequential inside, so every hint chain (and with it which
+    // face wins an exact distance tie) is the same whatever the thread count.
+    let box_inside_radius_m = field.inside_radius_bound_m();
+    let coarse_layers: Vec<(Vec<f64>, f64)> = (0..coarse_dims[2])
         .into_par_iter()
-        .with_min_len(64)
-        .map(|idx| {
-            let i = idx % coarse_dims[0];
-            let j = (idx / coarse_dims[0]) % coarse_dims[1];
-            let k = idx / (coarse_dims[0] * coarse_dims[1]);
-            field.sample(position(i, j, k, coarse_spacing)).value
+        .map(|k| {
+            let mut layer = Vec::with_capacity(coarse_dims[0] * coarse_dims[1]);
+            let mut hint = u32::MAX;
+            let mut deepest_inside = 0f64;
+            for j in 0..coarse_dims[1] {
+                for i in 0..coarse_dims[0] {
+                    let (value, d_body) = field.value_near(position(i, j, k, coarse_spacing), &mut hint, box_inside_radius_m);
+                    deepest_inside = deepest_inside.max(-d_body.unwrap_or(0.0));
+                    layer.push(value);
+                }
+            }
+            (layer, deepest_inside)
         })
         .collect();
+    // The distance to the body surface is 1-Lipschitz, so no point inside the body lies
+    // deeper than the deepest coarse sample plus a coarse cell's diagonal.
+    let inside_radius_m =
+        (coarse_layers.iter().map(|(_, d)| *d).fold(0.0, f64::max) + coarse_spacing * 3f64.sqrt()).min(box_inside_radius_m);
+    let coarse: Vec<f64> = coarse_layers.into_iter().flat_map(|(layer, _)| layer).collect();
+    debug_assert_eq!(coarse.len(), n_coarse);
     if cancel() {
         return None;
     }
-    let band = 1.5 * coarse_spacing * 3f64.sqrt();
+    // Two refinement steps, 4h → 2h → h: each samples exactly only inside the cells of the
+    // level above that may hold the surface, so the exact shell thins with every level.
+    let mid_dims: [usize; 3] = std::array::from_fn(|a| (dims[a] - 1).div_ceil(2) + 1);
+    let (mid, n_exact_mid) = refine(field, &coarse, coarse_dims, mid_dims, min, 2.0 * spacing_m, inside_radius_m);
+    if cancel() {
+        return None;
+    }
+    let (values, n_exact_fine) = refine(field, &mid, mid_dims, dims, min, spacing_m, inside_radius_m);
+    let values: Vec<f32> = values.into_iter().map(|v| v as f32).collect();
+    let n_exact_samples = n_coarse + n_exact_mid + n_exact_fine;
+    Some(SampledGrid { values, dims, origin: min, spacing_m, n_exact_samples })
+}
+
+/// One refinement step: the grid `fine_dims` at `spacing_m` (`origin` shared, twice as dense
+/// as `coarse`). A fine sample is exact when any corner of the coarse cell around it is within
+/// `1.5` cell diagonals of the surface (a margin over the field's slope and the layer-offset
+/// steps between body vertices), trilinear otherwise, where the cell cannot hold a crossing.
+/// One z slice per task with its own hint chain, so the result does not depend on threads.
+fn refine(
+    field: &ClothedField<'_>,
+    coarse: &[f64],
+    coarse_dims: [usize; 3],
+    fine_dims: [usize; 3],
+    origin: V3,
+    spacing_m: f64,
+    inside_radius_m: f64,
+) -> (Vec<f64>, usize) {
+    const RATIO: usize = 2;
+    let band = 1.5 * (RATIO as f64 * spacing_m) * 3f64.sqrt();
     let coarse_at = |i: usize, j: usize, k: usize| coarse[(k * coarse_dims[1] + j) * coarse_dims[0] + i];
-    let slices: Vec<(Vec<f32>, usize)> = (0..dims[2])
+    let cell = |i: usize, n: usize| {
+        let c = (i / RATIO).min(n - 2);
+        (c, (i as f64 / RATIO as f64 - c as f64).clamp(0.0, 1.0))
+    };
+    let slices: Vec<(Vec<f64>, usize)> = (0..fine_dims[2])
         .into_par_iter()
         .map(|k| {
-            let mut slice = vec![0f32; dims[0] * dims[1]];
+            let mut slice = vec![0f64; fine_dims[0] * fine_dims[1]];
             let mut n_exact = 0;
-            let ck = (k / STRIDE).min(coarse_dims[2] - 2);
-            let fk = (k as f64 / STRIDE as f64 - ck as f64).clamp(0.0, 1.0);
-            for j in 0..dims[1] {
-                let cj = (j / STRIDE).min(coarse_dims[1] - 2);
-                let fj = (j as f64 / STRIDE as f64 - cj as f64).clamp(0.0, 1.0);
-                for i in 0..dims[0] {
-                    let ci = (i / STRIDE).min(coarse_dims[0] - 2);
-                    let fi = (i as f64 / STRIDE as f64 - ci as f64).clamp(0.0, 1.0);
+            let mut hint = u32::MAX;
+            let (ck, fk) = cell(k, coarse_dims[2]);
+            for j in 0..fine_dims[1] {
+                let (cj, fj) = cell(j, coarse_dims[1]);
+                for i in 0..fine_dims[0] {
+                    let (ci, fi) = cell(i, coarse_dims[0]);
                     let mut corners = [0f64; 8];
                     let mut far = true;
                     for (c, corner) in corners.iter_mut().enumerate() {
@@ -319,21 +443,22 @@ pub fn sample_grid(field: &ClothedField<'_>, min: V3, max: V3, spacing_m: f64, c
                         lerp(lerp(x00, x10, fj), lerp(x01, x11, fj), fk)
                     } else {
                         n_exact += 1;
-                        field.sample(position(i, j, k, spacing_m)).value
+                        let p = [origin[0] + i as f64 * spacing_m, origin[1] + j as f64 * spacing_m, origin[2] + k as f64 * spacing_m];
+                        field.value_near(p, &mut hint, inside_radius_m).0
                     };
-                    slice[j * dims[0] + i] = value as f32;
+                    slice[j * fine_dims[0] + i] = value;
                 }
             }
             (slice, n_exact)
         })
         .collect();
-    let mut values = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
-    let mut n_exact_samples = n_coarse;
+    let mut values = Vec::with_capacity(fine_dims[0] * fine_dims[1] * fine_dims[2]);
+    let mut n_exact = 0;
     for (slice, n) in slices {
         values.extend_from_slice(&slice);
-        n_exact_samples += n;
+        n_exact += n;
     }
-    Some(SampledGrid { values, dims, origin: min, spacing_m, n_exact_samples })
+    (values, n_exact)
 }
 
 /// Places a skirt on the posed body: waist 10 cm above the hip joints' midpoint, axis toward

@@ -138,9 +138,10 @@ fn normal_maps_agree_with_finite_differences_of_the_depth_maps() {
 }
 
 #[test]
-fn subjects_are_identical_for_a_seed_and_differ_between_seeds() {
+fn subjects_are_identical_for_a_seed_whatever_the_thread_count_and_differ_between_seeds() {
     let a = subject(7, Family::Outfits);
-    let b = subject(7, Family::Outfits);
+    // Another machine may have another core count: one thread must give the same bytes.
+    let b = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| subject(7, Family::Outfits));
     let c = subject(8, Family::Outfits);
     assert_eq!(digest(&a.mesh), digest(&b.mesh));
     assert_eq!(digest(&a.body), digest(&b.body));

@@ -37,3 +37,48 @@ fn the_default_graph_reconstructs_the_body_and_reruns_only_downstream_of_a_chang
     assert_eq!(ran, ["clean", "decimate", "metrics", "poisson", "strip"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The README's main job (graphs/econ_ex.ron) end to end at 256², then its no-swap variant
+/// on the same cache: everything upstream of the swap (subject, body, renders, d-BiNI) is
+/// reused, the swap and what depends on it reruns.
+#[test]
+fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix() {
+    let dir = std::env::temp_dir().join(format!("econ-ex-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |graph: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_econ"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["run", graph, "-q"])
+            .args(["--set", "resolution=256", "--set", "depth=7", "--set", "points.n_samples=60000"])
+            .args(["--set", "decimate.target_faces=8000", "--set", "metrics.n_samples=20000", "--set", "metrics.normal_resolution_px=128"])
+            .arg("--cache")
+            .arg(dir.join("cache"))
+            .arg("--out")
+            .arg(dir.join("out"))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{graph}: {}", String::from_utf8_lossy(&out.stderr));
+        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/run.json")).unwrap()).unwrap();
+        let ran: Vec<String> =
+            run["nodes"].as_array().unwrap().iter().filter(|n| n["status"] == "ran").map(|n| n["id"].as_str().unwrap().to_string()).collect();
+        let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/metrics.json")).unwrap()).unwrap();
+        (ran, metrics)
+    };
+    let (ran, metrics) = run("graphs/econ_ex.ron");
+    assert_eq!(ran.len(), 15, "cold run: every node runs ({ran:?})");
+    for out in ["mesh.obj", "normals.png", "normals_gt.png", "rgb.png"] {
+        assert!(dir.join("out").join(out).is_file(), "{out}");
+    }
+    // Seed 0 at 512² / depth 9 measures 1.99 cm; a broken stage (no prior, no completion,
+    // a flipped back side) costs several centimetres.
+    let chamfer_cm = metrics["chamfer_cm"].as_f64().unwrap();
+    assert!(chamfer_cm < 3.5, "chamfer {chamfer_cm} cm");
+    assert!(metrics["normal_l2"].as_f64().unwrap() < 0.3, "{metrics}");
+    let (ran, _) = run("graphs/econ_ex_noswap.ron");
+    assert_eq!(
+        ran,
+        ["swap", "completion", "fuse", "points", "poisson", "clean", "decimate", "metrics", "strip"],
+        "the swap's params changed: it and its dependents rerun, the shared prefix is cached"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

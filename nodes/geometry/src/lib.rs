@@ -18,6 +18,7 @@ pub mod nodes;
 pub mod normals;
 pub mod sample;
 pub mod smooth;
+pub mod swap;
 pub mod voxelize;
 pub mod topology;
 
@@ -28,6 +29,7 @@ pub use error::GeometryError;
 pub use metrics::{distance_metrics, normal_image_error, DistanceMetricOptions, DistanceMetrics};
 pub use sample::{sample_surface, Rng, SurfaceSamples};
 pub use smooth::{laplacian_smooth, taubin_smooth};
+pub use swap::{remove_near_part, select_part, SwapPart};
 pub use voxelize::{voxelize, VoxelizeOptions};
 pub use marching_cubes::{marching_cubes, marching_cubes_voxel_grid, InsideIs, ScalarGridView};
 pub use normals::{face_normals, vertex_normals, NormalWeighting};

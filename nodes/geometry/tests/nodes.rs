@@ -37,6 +37,8 @@ fn every_geometry_node_is_registered_with_documented_ports() {
         "mesh.voxelize",
         "mesh.sample",
         "metrics.mesh",
+        "mesh.swap_parts",
+        "mesh.cut_near",
     ] {
         let node = registry.node(kind).unwrap_or_else(|| panic!("{kind} is not registered"));
         assert!(!node.doc().is_empty());
@@ -135,4 +137,25 @@ fn bad_params_are_reported_with_their_field() {
     let fields: Vec<_> = problems.iter().map(|p| p.field.as_str()).collect();
     assert!(fields.contains(&"method") && fields.contains(&"lambda"), "{problems:?}");
     assert!(node.parse_params("(lamda: 0.5)").is_err(), "unknown fields are rejected");
+}
+
+#[test]
+fn swap_parts_passes_the_surfaces_through_without_parts_and_rejects_unknown_ones() {
+    let registry = registry();
+    let mut inputs = Inputs::default();
+    let sphere = icosphere(2);
+    inputs.insert("front", sphere.clone());
+    inputs.insert("back", sphere.clone());
+    inputs.insert("body", cube(-1.0, 1.0));
+    let out = run(&registry, "mesh.swap_parts", "(parts: [])", inputs.clone()).unwrap();
+    assert_eq!(out.get::<Mesh>("front").unwrap(), &sphere);
+    assert_eq!(out.get::<Mesh>("back").unwrap(), &sphere);
+    assert!(out.get::<Mesh>("parts").unwrap().triangles.is_empty());
+    // Hands asked for but the body has no labels: a clear input error, not a panic.
+    let err = run(&registry, "mesh.swap_parts", "(parts: [\"hand\"])", inputs).err().unwrap();
+    assert!(err.to_string().contains("region labels"), "{err}");
+    let node = registry.node("mesh.swap_parts").unwrap();
+    let bad = node.parse_params("(parts: [\"feet\"], hand_distance: -1.0)").unwrap();
+    let fields: Vec<String> = bad.validate().into_iter().map(|p| p.field).collect();
+    assert_eq!(fields, ["parts[0]", "hand_distance"]);
 }

@@ -1,0 +1,27 @@
+//! Every graph shipped in `graphs/` loads and validates against the built-in nodes (files
+//! its loaders name included), so an edited node or a renamed port cannot break one silently.
+
+use std::process::Command;
+
+#[test]
+fn every_shipped_graph_validates() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut graphs: Vec<_> = std::fs::read_dir(root.join("graphs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "ron"))
+        .collect();
+    graphs.sort();
+    assert!(graphs.len() >= 10, "{graphs:?}");
+    let mut failures = Vec::new();
+    for g in &graphs {
+        if std::fs::read_to_string(g).unwrap().contains("axes:") {
+            continue; // a sweep file, checked by `econ sweep --dry-run` elsewhere
+        }
+        let out = Command::new(env!("CARGO_BIN_EXE_econ")).current_dir(root).arg("check").arg(g).env_remove("ECON_SMPLX").output().unwrap();
+        if !out.status.success() {
+            failures.push(format!("{}:\n{}", g.display(), String::from_utf8_lossy(&out.stderr)));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

@@ -6,6 +6,8 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
+use rayon::prelude::*;
+
 use econ_types::Mesh;
 
 use crate::error::{check_mesh, GeometryError};
@@ -157,8 +159,9 @@ impl Decimator {
         self.heap.push(Candidate::new(cost, u, v, self.stamp[u as usize], self.stamp[v as usize]));
     }
 
-    /// Tries to collapse v into u; returns the number of faces removed.
-    fn collapse(&mut self, u: u32, v: u32) -> usize {
+    /// Tries to collapse v into u; returns the number of faces removed. With `requeue`, the
+    /// edges at u go back on the heap with their new costs.
+    fn collapse(&mut self, u: u32, v: u32, requeue: bool) -> usize {
         let shared: Vec<u32> = self.faces_of_vertex[u as usize]
             .iter()
             .copied()
@@ -218,11 +221,29 @@ impl Decimator {
         // re-stamping u and v invalidates their queued edges, the rest stay valid.
         self.stamp[u as usize] += 1;
         self.stamp[v as usize] += 1;
-        for w in self.neighbours(u) {
-            self.push(u.min(w), u.max(w));
+        if requeue {
+            for w in self.neighbours(u) {
+                self.push(u.min(w), u.max(w));
+            }
         }
         shared.len()
     }
+}
+
+/// Below this many faces over the target, the greedy heap finishes on its own.
+const BATCH_MIN_EXCESS: usize = 20_000;
+
+/// The distinct edges (a < b) of the alive faces, sorted.
+fn alive_edges(faces: &[[u32; 3]], face_alive: &[bool]) -> Vec<(u32, u32)> {
+    let mut edges: Vec<(u32, u32)> = faces
+        .iter()
+        .zip(face_alive)
+        .filter(|(_, alive)| **alive)
+        .flat_map(|(t, _)| (0..3).map(move |k| (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]))))
+        .collect();
+    edges.par_sort_unstable();
+    edges.dedup();
+    edges
 }
 
 /// Collapses edges of least quadric error until at most `target_faces` triangles remain
@@ -293,10 +314,61 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
         frozen,
         heap: BinaryHeap::with_capacity(unique_edges.len()),
     };
-    for (a, b) in unique_edges {
+    let mut n_faces = d.face_alive.iter().filter(|a| **a).count();
+    // Phase 1, while far from the target: passes over all edges sorted by cost (costs in
+    // parallel), collapsing the cheapest whose endpoints no earlier collapse of the pass has
+    // touched — each accepted cost is therefore exact, as in the greedy order — and locking
+    // the survivor's one-ring. A pass goes at most halfway to the target so cheap edges in
+    // locked areas get their turn in the next pass rather than losing it to dearer ones.
+    // Phase 2 finishes greedily with the heap. (One heap for all of it: 7.1 s on ECON_EX's
+    // 747k-face Poisson mesh, most of it in heap pops.)
+    let mut locked = vec![false; n];
+    let mut touched: Vec<u32> = Vec::new();
+    let mut edges = unique_edges;
+    while n_faces > target_faces + BATCH_MIN_EXCESS {
+        let goal_faces = n_faces - (n_faces - target_faces).div_ceil(2);
+        let mut candidates: Vec<(f64, u32, u32)> = edges
+            .par_iter()
+            .filter(|&&(a, b)| !d.frozen[a as usize] && !d.frozen[b as usize])
+            .map(|&(a, b)| (d.plan(a, b).0, a, b))
+            .collect();
+        let order = |x: &(f64, u32, u32), y: &(f64, u32, u32)| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2));
+        // Only the cheapest few times the collapses this pass wants can be reached before the
+        // goal (each collapse locks ~7 vertices): partition them off and sort just those.
+        let wanted = 4 * (n_faces - goal_faces).div_ceil(2);
+        if wanted < candidates.len() {
+            candidates.select_nth_unstable_by(wanted, order);
+            candidates.truncate(wanted);
+        }
+        candidates.par_sort_unstable_by(order);
+        let n_before = n_faces;
+        for &(_, u, v) in &candidates {
+            if n_faces <= goal_faces {
+                break;
+            }
+            if locked[u as usize] || locked[v as usize] {
+                continue;
+            }
+            let removed = d.collapse(u, v, false);
+            if removed > 0 {
+                n_faces -= removed;
+                for w in std::iter::once(u).chain(d.neighbours(u)) {
+                    locked[w as usize] = true;
+                    touched.push(w);
+                }
+            }
+        }
+        for w in touched.drain(..) {
+            locked[w as usize] = false;
+        }
+        if n_faces == n_before {
+            break;
+        }
+        edges = alive_edges(&d.faces, &d.face_alive);
+    }
+    for (a, b) in edges {
         d.push(a, b);
     }
-    let mut n_faces = d.face_alive.iter().filter(|a| **a).count();
     // A collapse refused now (link condition, a flip) may become legal once its
     // neighbourhood changes: refused edges wait in `deferred` and are queued again whenever
     // the heap runs dry, until a full round collapses nothing.
@@ -309,7 +381,7 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
             if c.stamp_u != d.stamp[u as usize] || c.stamp_v != d.stamp[v as usize] {
                 continue;
             }
-            let removed = d.collapse(u, v);
+            let removed = d.collapse(u, v, true);
             if removed == 0 {
                 deferred.push(c);
             }

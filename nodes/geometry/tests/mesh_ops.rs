@@ -110,6 +110,23 @@ fn decimating_an_icosphere_keeps_a_closed_genus_zero_manifold_near_the_sphere() 
 }
 
 #[test]
+fn decimating_far_below_the_input_runs_the_batched_passes_and_stays_a_close_closed_sphere() {
+    // 81,920 → 2,000 faces: the excess is far above the greedy tail, so most collapses come
+    // from the batched passes (sorted costs, locked one-rings) before the heap finishes.
+    let sphere = icosphere(6);
+    let coarse = decimate(&sphere, 2_000).unwrap();
+    let report = topology(&coarse);
+    assert!(report.is_closed_manifold(), "{report:?}");
+    assert_eq!(report.euler_characteristic, 2);
+    assert!(coarse.triangles.len() <= 2_000 && coarse.triangles.len() >= 1_990, "{} faces", coarse.triangles.len());
+    let worst = coarse.positions.iter().map(|&p| (radius(p) - 1.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-2, "worst radial error {worst}");
+    // Deterministic whatever the thread count (parallel cost evaluation and sort).
+    let single = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| decimate(&sphere, 2_000).unwrap());
+    assert_eq!(single, coarse);
+}
+
+#[test]
 fn decimating_the_human_gt_to_5k_faces_stays_closed_and_close() {
     let human = human_gt();
     let coarse = decimate(&human, 5_000).unwrap();

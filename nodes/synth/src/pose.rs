@@ -89,11 +89,12 @@ pub fn library_pose(name: &str) -> Option<BTreeMap<String, [f64; 3]>> {
             set("root", [0.0, 0.0, deg(-8.0)]);
         }
         "arms_crossed" => {
-            // Upper arms down at the sides and a little forward, forearms folded across the chest.
-            set("upperarm01.L", compose_rotvecs([deg(-20.0), 0.0, 0.0], [0.0, deg(28.0), 0.0]));
-            set("upperarm01.R", compose_rotvecs([deg(-20.0), 0.0, 0.0], [0.0, deg(-28.0), 0.0]));
-            set("lowerarm01.L", compose_rotvecs([0.0, 0.0, deg(-70.0)], [deg(-95.0), 0.0, 0.0]));
-            set("lowerarm01.R", compose_rotvecs([0.0, 0.0, deg(70.0)], [deg(-85.0), 0.0, 0.0]));
+            // Upper arms down and forward, forearms yawed across the chest, the left one over
+            // the right (wrists just past the midline; checked on the rendered body).
+            set("upperarm01.L", compose_rotvecs([deg(-35.0), 0.0, 0.0], [0.0, deg(22.0), 0.0]));
+            set("upperarm01.R", compose_rotvecs([deg(-35.0), 0.0, 0.0], [0.0, deg(-22.0), 0.0]));
+            set("lowerarm01.L", compose_rotvecs([0.0, 0.0, deg(-105.0)], [deg(-30.0), 0.0, 0.0]));
+            set("lowerarm01.R", compose_rotvecs([0.0, 0.0, deg(105.0)], [deg(-12.0), 0.0, 0.0]));
         }
         "sitting" | "kneeling" => {
             set("upperleg01.L", [deg(-80.0), 0.0, deg(-6.0)]);

@@ -28,6 +28,7 @@ pub fn register_nodes(registry: &mut NodeRegistry) -> Result<(), RegistryError> 
     registry.register(ConcatNode)?;
     registry.register(crate::cut::CutNearNode)?;
     registry.register(crate::swap::SwapPartsNode)?;
+    registry.register(crate::register::RegisterNode)?;
     registry.register(MarchingCubesNode)?;
     registry.register(VoxelizeNode)?;
     registry.register(SampleNode)?;

@@ -39,6 +39,7 @@ fn every_geometry_node_is_registered_with_documented_ports() {
         "metrics.mesh",
         "mesh.swap_parts",
         "mesh.cut_near",
+        "mesh.register_nonrigid",
     ] {
         let node = registry.node(kind).unwrap_or_else(|| panic!("{kind} is not registered"));
         assert!(!node.doc().is_empty());

@@ -25,3 +25,20 @@ fn every_shipped_graph_validates() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// Regression: a bare word in `--set` is a string, whether it sets a var or a node param
+/// (RON reads `outfits` as an identifier; the README's `--set family=outfits` relied on it).
+#[test]
+fn a_bare_word_in_set_is_a_string_for_vars_and_params() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let check = |set: &str| {
+        Command::new(env!("CARGO_BIN_EXE_econ")).current_dir(root).args(["check", "graphs/econ_ex.ron", "--set", set]).output().unwrap()
+    };
+    for set in ["family=outfits", "subject.family=outfits", "family=\"outfits\""] {
+        let out = check(set);
+        assert!(out.status.success(), "{set}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let wrong = check("family=gowns");
+    assert_eq!(wrong.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("gowns"), "{}", String::from_utf8_lossy(&wrong.stderr));
+}

@@ -109,6 +109,13 @@ fn apply_assignment(graph: &mut RawGraph, a: &Assignment, index: usize, sources:
     let rhs_start = eq + 1;
     let lhs_span = Span { file, start: 0, end: eq as u32 };
     let value = match syntax::parse(file, &a.text[rhs_start..]) {
+        // A bare word that RON reads as an identifier is meant as a string
+        // (`--set family=outfits`); `None`, `inf` and `NaN` keep their RON meaning.
+        Ok(Value { kind: ValueKind::Ident(word), span }) if !matches!(word.as_str(), "None" | "inf" | "NaN") => {
+            let mut v = Value { kind: ValueKind::Str { raw: format!("{word:?}"), value: word }, span };
+            shift_spans(&mut v, rhs_start as u32);
+            v
+        }
         Ok(mut v) => {
             shift_spans(&mut v, rhs_start as u32);
             v

@@ -2,30 +2,33 @@
 //! d-BiNI → Poisson → metrics, then a Poisson-depth change that reruns only the nodes from
 //! `poisson` on.
 
+use std::path::Path;
 use std::process::Command;
+
+/// Runs `econ run GRAPH -q` with `sets` on the cache and output folder under `dir`; returns
+/// the ids of the nodes that ran (in run.json order) and the exported metrics.
+fn run_graph(dir: &Path, graph: &str, sets: &[String]) -> (Vec<String>, serde_json::Value) {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_econ"));
+    command.current_dir(env!("CARGO_MANIFEST_DIR")).args(["run", graph, "-q"]);
+    for set in sets {
+        command.arg("--set").arg(set);
+    }
+    let out = command.arg("--cache").arg(dir.join("cache")).arg("--out").arg(dir.join("out")).output().unwrap();
+    assert!(out.status.success(), "{graph}: {}", String::from_utf8_lossy(&out.stderr));
+    let read = |name: &str| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(dir.join("out").join(name)).unwrap()).unwrap() };
+    let run = read("run.json");
+    let ran = run["nodes"].as_array().unwrap().iter().filter(|n| n["status"] == "ran").map(|n| n["id"].as_str().unwrap().to_string()).collect();
+    (ran, read("metrics.json"))
+}
 
 #[test]
 fn the_default_graph_reconstructs_the_body_and_reruns_only_downstream_of_a_changed_param() {
     let dir = std::env::temp_dir().join(format!("econ-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let run = |depth: u32| {
-        let out = Command::new(env!("CARGO_BIN_EXE_econ"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["run", "graphs/demo_body.ron", "-q", "--set", "resolution=256", "--set", "decimate.target_faces=8000"])
-            .arg("--set")
-            .arg(format!("depth={depth}"))
-            .arg("--cache")
-            .arg(dir.join("cache"))
-            .arg("--out")
-            .arg(dir.join("out"))
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/run.json")).unwrap()).unwrap();
-        let mut ran: Vec<String> =
-            run["nodes"].as_array().unwrap().iter().filter(|n| n["status"] == "ran").map(|n| n["id"].as_str().unwrap().to_string()).collect();
+        let sets = ["resolution=256".to_string(), "decimate.target_faces=8000".to_string(), format!("depth={depth}")];
+        let (mut ran, metrics) = run_graph(&dir, "graphs/demo_body.ron", &sets);
         ran.sort();
-        let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/metrics.json")).unwrap()).unwrap();
         (ran, metrics["chamfer_cm"].as_f64().unwrap())
     };
     let (ran, chamfer_cm) = run(7);
@@ -45,25 +48,17 @@ fn the_default_graph_reconstructs_the_body_and_reruns_only_downstream_of_a_chang
 fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix() {
     let dir = std::env::temp_dir().join(format!("econ-ex-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let run = |graph: &str| {
-        let out = Command::new(env!("CARGO_BIN_EXE_econ"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["run", graph, "-q"])
-            .args(["--set", "resolution=256", "--set", "depth=7", "--set", "points.n_samples=60000"])
-            .args(["--set", "decimate.target_faces=8000", "--set", "metrics.n_samples=20000", "--set", "metrics.normal_resolution_px=128"])
-            .arg("--cache")
-            .arg(dir.join("cache"))
-            .arg("--out")
-            .arg(dir.join("out"))
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{graph}: {}", String::from_utf8_lossy(&out.stderr));
-        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/run.json")).unwrap()).unwrap();
-        let ran: Vec<String> =
-            run["nodes"].as_array().unwrap().iter().filter(|n| n["status"] == "ran").map(|n| n["id"].as_str().unwrap().to_string()).collect();
-        let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("out/metrics.json")).unwrap()).unwrap();
-        (ran, metrics)
-    };
+    let sets: Vec<String> = [
+        "resolution=256",
+        "depth=7",
+        "points.n_samples=60000",
+        "decimate.target_faces=8000",
+        "metrics.n_samples=20000",
+        "metrics.normal_resolution_px=128",
+    ]
+    .map(String::from)
+    .to_vec();
+    let run = |graph: &str| run_graph(&dir, graph, &sets);
     let (ran, metrics) = run("graphs/econ_ex.ron");
     assert_eq!(ran.len(), 15, "cold run: every node runs ({ran:?})");
     for out in ["mesh.obj", "normals.png", "normals_gt.png", "rgb.png"] {

@@ -82,8 +82,12 @@ impl TriangleBvh {
     /// previous answer is nearly the answer, so the traversal prunes almost every box at once.
     /// The result is the same as without the hint (ties may pick another face at equal distance).
     pub fn closest_point_near(&self, query: [f64; 3], mode: TriangleDistance, hint_face: u32) -> ClosestPoint {
-        self.search(query, mode, hint_face, f64::INFINITY)
-            .expect("an unbounded search over a non-empty mesh always finds a triangle")
+        // Only a NaN query finds nothing: it gets an infinite distance and no face.
+        self.search(query, mode, hint_face, f64::INFINITY).unwrap_or(ClosestPoint {
+            distance: f64::INFINITY,
+            point: [f64::NAN; 3],
+            face_idx: u32::MAX,
+        })
     }
 
     /// The nearest surface point if one lies closer than `max_distance`, else `None`; the
@@ -281,6 +285,29 @@ fn closest_point_on_edges(p: V3, c: &[V3; 3]) -> V3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hints_do_not_change_distances_and_bounds_only_cut_off_farther_surfaces() {
+        // Two unit squares, z = 0 and z = 1 (four triangles).
+        let mesh = Mesh::new(
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0, 1.0]],
+            vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]],
+        );
+        let bvh = TriangleBvh::new(&mesh).unwrap();
+        for q in [[0.3, 0.6, 0.2], [0.9, 0.1, 0.8], [2.0, -1.0, 0.5]] {
+            let plain = bvh.closest_point(q, TriangleDistance::Exact);
+            for hint in [0, 1, 2, 3, 99, u32::MAX] {
+                let hinted = bvh.closest_point_near(q, TriangleDistance::Exact, hint);
+                assert!((hinted.distance - plain.distance).abs() < 1e-15, "{q:?} hint {hint}");
+            }
+            assert_eq!(bvh.closest_point_within(q, TriangleDistance::Exact, 2, plain.distance * 0.999), None);
+            let within = bvh.closest_point_within(q, TriangleDistance::Exact, 2, plain.distance * 1.001).unwrap();
+            assert!((within.distance - plain.distance).abs() < 1e-15);
+        }
+        // A NaN query finds nothing and does not panic.
+        let nan = bvh.closest_point([f64::NAN, 0.0, 0.0], TriangleDistance::Exact);
+        assert!(nan.distance.is_infinite() && nan.face_idx == u32::MAX);
+    }
 
     #[test]
     fn closest_point_on_a_triangle_matches_each_voronoi_region() {

@@ -238,47 +238,43 @@ fn assemble_side(
         let nzh = field.nz_horizontal[i];
         let (wu, wv) = (weights.wu[i], weights.wv[i]);
         let gi = offset + i;
-        // Row "up": nzv (z_up − z_i) ≈ −nx, weight wu.
-        if u != NO_PIXEL {
-            let gj = offset + u as usize;
-            let c = wu * nzv * nzv;
-            op.weight[gi][SLOT_UP] += c;
-            op.weight[gj][SLOT_DOWN] += c;
-            let t = wu * nzv * nx;
-            rhs[gj] -= t;
-            rhs[gi] += t;
-        }
-        // Row "down": nzv (z_i − z_down) ≈ −nx, weight 1 − wu.
-        if d != NO_PIXEL {
-            let gj = offset + d as usize;
-            let c = (1.0 - wu) * nzv * nzv;
-            op.weight[gi][SLOT_DOWN] += c;
-            op.weight[gj][SLOT_UP] += c;
-            let t = (1.0 - wu) * nzv * nx;
-            rhs[gi] -= t;
-            rhs[gj] += t;
-        }
-        // Row "right": nzh (z_right − z_i) ≈ −ny, weight wv.
-        if r != NO_PIXEL {
-            let gj = offset + r as usize;
-            let c = wv * nzh * nzh;
-            op.weight[gi][SLOT_RIGHT] += c;
-            op.weight[gj][SLOT_LEFT] += c;
-            let t = wv * nzh * ny;
-            rhs[gj] -= t;
-            rhs[gi] += t;
-        }
-        // Row "left": nzh (z_i − z_left) ≈ −ny, weight 1 − wv.
-        if l != NO_PIXEL {
-            let gj = offset + l as usize;
-            let c = (1.0 - wv) * nzh * nzh;
-            op.weight[gi][SLOT_LEFT] += c;
-            op.weight[gj][SLOT_RIGHT] += c;
-            let t = (1.0 - wv) * nzh * ny;
-            rhs[gi] -= t;
-            rhs[gj] += t;
-        }
+        let mut row = |neighbour: u32, slot_i: usize, slot_j: usize, w: f64, nz: f64, n: f64, toward_neighbour: bool| {
+            if neighbour != NO_PIXEL {
+                add_difference_row(op, rhs, gi, offset + neighbour as usize, (slot_i, slot_j), w, nz, n, toward_neighbour);
+            }
+        };
+        // Row "up": nzv (z_up − z_i) ≈ −nx, weight wu; "down": nzv (z_i − z_down) ≈ −nx, 1 − wu.
+        row(u, SLOT_UP, SLOT_DOWN, wu, nzv, nx, true);
+        row(d, SLOT_DOWN, SLOT_UP, 1.0 - wu, nzv, nx, false);
+        // Row "right": nzh (z_right − z_i) ≈ −ny, weight wv; "left": nzh (z_i − z_left) ≈ −ny, 1 − wv.
+        row(r, SLOT_RIGHT, SLOT_LEFT, wv, nzh, ny, true);
+        row(l, SLOT_LEFT, SLOT_RIGHT, 1.0 - wv, nzh, ny, false);
     }
+}
+
+/// One weighted finite-difference row `nz·(z_j − z_i) ≈ −n` (`toward_neighbour`) or
+/// `nz·(z_i − z_j) ≈ −n` between pixel `gi` and its neighbour `gj`: adds `w·nz²` to the edge
+/// in both nodes' slots and `±w·nz·n` to the two right-hand sides.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn add_difference_row(
+    op: &mut Laplacian,
+    rhs: &mut [f64],
+    gi: usize,
+    gj: usize,
+    (slot_i, slot_j): (usize, usize),
+    w: f64,
+    nz: f64,
+    n: f64,
+    toward_neighbour: bool,
+) {
+    let c = w * nz * nz;
+    op.weight[gi][slot_i] += c;
+    op.weight[gj][slot_j] += c;
+    let t = w * nz * n;
+    let (plus, minus) = if toward_neighbour { (gi, gj) } else { (gj, gi) };
+    rhs[minus] -= t;
+    rhs[plus] += t;
 }
 
 /// The operator's neighbour structure for `n_layers` copies of the grid (layer partners linked

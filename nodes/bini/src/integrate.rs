@@ -396,26 +396,46 @@ pub fn bini(
             z.iter_mut().for_each(|v| *v += offset);
         }
         op.update_diag();
-        let solver = match &mut solver {
-            Some(s) => {
-                s.update(&op);
-                s
-            }
-            None => solver.insert(CgSolver::new(&op, &coords, settings.preconditioner)),
-        };
-        cg_iterations += solver.solve(&op, &rhs, &mut z, settings.cg_tol, settings.cg_max_iter).iterations;
+        cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         energy = update_weights(grid, field, &z, settings.k, EdgeWeights::Bini, &mut weights);
         energies.push(energy);
-        monitor(iteration + 1, settings.max_iter, energy)?;
-        if !energy.is_finite() {
-            return Err(IntegrationError::InvalidInput("the energy became non-finite; check the normals".into()));
-        }
-        if ((energy - energy_old) / energy_old).abs() < settings.tol {
+        if irls_converged(monitor, iteration, settings, energy_old, energy)? {
             break;
         }
     }
     Ok(IrlsResult { z, energies, cg_iterations })
+}
+
+/// One IRLS step's linear solve: builds the CG solver (and its preconditioner hierarchy) on
+/// the first iteration, refreshes it for the new weights afterwards, and solves from the warm
+/// start `z`. Returns the CG steps taken.
+fn solve_irls_step(
+    solver: &mut Option<CgSolver>,
+    op: &Laplacian,
+    coords: &[NodeCoord],
+    settings: &IrlsSettings,
+    rhs: &[f64],
+    z: &mut [f64],
+) -> usize {
+    let solver = match solver {
+        Some(s) => {
+            s.update(op);
+            s
+        }
+        None => solver.insert(CgSolver::new(op, coords, settings.preconditioner)),
+    };
+    solver.solve(op, rhs, z, settings.cg_tol, settings.cg_max_iter).iterations
+}
+
+/// After IRLS iteration `iteration` (0-based): reports progress, rejects a non-finite energy
+/// and says whether the relative energy change fell below the tolerance.
+fn irls_converged(monitor: Monitor<'_>, iteration: usize, settings: &IrlsSettings, energy_old: f64, energy: f64) -> Result<bool, IntegrationError> {
+    monitor(iteration + 1, settings.max_iter, energy)?;
+    if !energy.is_finite() {
+        return Err(IntegrationError::InvalidInput("the energy became non-finite; check the normals".into()));
+    }
+    Ok(((energy - energy_old) / energy_old).abs() < settings.tol)
 }
 
 /// Weights of ECON's d-BiNI energy terms.
@@ -518,24 +538,13 @@ pub fn dbini(
         let offset_back = prior_offset(prior_back, z_back);
         z_back.iter_mut().for_each(|v| *v += offset_back);
         op.update_diag();
-        let solver = match &mut solver {
-            Some(s) => {
-                s.update(&op);
-                s
-            }
-            None => solver.insert(CgSolver::new(&op, &coords, settings.preconditioner)),
-        };
-        cg_iterations += solver.solve(&op, &rhs, &mut z, settings.cg_tol, settings.cg_max_iter).iterations;
+        cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);
         let e_back = update_weights(grid, back, &z[n..], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_back);
         energy = e_front + lambda_back_normal * e_back + extra_energy(&z);
         energies.push(energy);
-        monitor(iteration + 1, settings.max_iter, energy)?;
-        if !energy.is_finite() {
-            return Err(IntegrationError::InvalidInput("the energy became non-finite; check the normals".into()));
-        }
-        if ((energy - energy_old) / energy_old).abs() < settings.tol {
+        if irls_converged(monitor, iteration, settings, energy_old, energy)? {
             break;
         }
     }

@@ -1,7 +1,5 @@
 //! The `bini`, `dbini` and `eval.depth_error` nodes: artifacts in, algorithm, artifacts out.
 
-use std::time::Instant;
-
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec};
 use econ_types::{Camera, DepthKind, DepthMap, Mask, Mesh, Metrics, NormalMap};
 
@@ -43,6 +41,22 @@ fn parse_preconditioner(s: &str) -> Option<Preconditioner> {
         "jacobi" => Some(Preconditioner::Jacobi),
         "multigrid" => Some(Preconditioner::Multigrid),
         _ => None,
+    }
+}
+
+/// Both nodes' `units` and `preconditioner` (already validated; an error means a bypassed check).
+fn solver_choices(units: &str, preconditioner: &str) -> Result<(Units, Preconditioner), NodeError> {
+    let units = parse_units(units).ok_or_else(|| NodeError::invalid("units must be \"px\" or \"world\""))?;
+    let preconditioner =
+        parse_preconditioner(preconditioner).ok_or_else(|| NodeError::invalid("preconditioner must be \"jacobi\" or \"multigrid\""))?;
+    Ok((units, preconditioner))
+}
+
+/// IRLS progress as the node's progress, and the run's cancellation as the solver's.
+fn irls_monitor<'a>(ctx: &'a NodeContext<'_>) -> impl FnMut(usize, usize, f64) -> Result<(), IntegrationError> + 'a {
+    |it: usize, max: usize, energy: f64| {
+        ctx.progress(it as f32 / max as f32, &format!("IRLS iteration {it}, energy {energy:.3}"));
+        ctx.check_cancelled().map_err(|_| IntegrationError::Cancelled)
     }
 }
 
@@ -207,9 +221,7 @@ impl Node for BiniNode {
         ]
     }
     fn run(&self, ctx: &NodeContext<'_>, params: &BiniParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
-        let units = parse_units(&params.units).ok_or_else(|| NodeError::invalid("units must be \"px\" or \"world\""))?;
-        let preconditioner = parse_preconditioner(&params.preconditioner)
-            .ok_or_else(|| NodeError::invalid("preconditioner must be \"jacobi\" or \"multigrid\""))?;
+        let (units, preconditioner) = solver_choices(&params.units, &params.preconditioner)?;
         let normal = inputs.get::<NormalMap>("normal")?;
         let mask = domain_mask(normal, inputs.get_optional::<Mask>("mask")?, "the normal map")?;
         let camera = inputs.get_optional::<Camera>("camera")?;
@@ -269,14 +281,9 @@ impl Node for BiniNode {
             cg_max_iter: params.cg_max_iter,
             preconditioner,
         };
-        let mut monitor = |it: usize, max: usize, energy: f64| {
-            ctx.progress(it as f32 / max as f32, &format!("IRLS iteration {it}, energy {energy:.3}"));
-            ctx.check_cancelled().map_err(|_| IntegrationError::Cancelled)
-        };
-        let start = Instant::now();
+        let mut monitor = irls_monitor(ctx);
         let result = bini(&grid, &field, prior.as_ref().map(|p| (p, params.lambda_prior)), &settings, &mut monitor)
             .map_err(node_error)?;
-        let _solve_secs = start.elapsed().as_secs_f64();
         let keep = vec![true; grid.n_pixels()];
         let flip = {
             let mean_b: f64 = grid.gather(&normal.normal_in_world).iter().map(|n| n[2] as f64).sum::<f64>();
@@ -392,9 +399,7 @@ impl Node for DbiniNode {
         ]
     }
     fn run(&self, ctx: &NodeContext<'_>, params: &DbiniParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
-        let units = parse_units(&params.units).ok_or_else(|| NodeError::invalid("units must be \"px\" or \"world\""))?;
-        let preconditioner = parse_preconditioner(&params.preconditioner)
-            .ok_or_else(|| NodeError::invalid("preconditioner must be \"jacobi\" or \"multigrid\""))?;
+        let (units, preconditioner) = solver_choices(&params.units, &params.preconditioner)?;
         let front = inputs.get::<NormalMap>("normal_front")?;
         let back = inputs.get::<NormalMap>("normal_back")?;
         check_same_size("the back normal map", back.width, back.height, front)?;
@@ -453,10 +458,7 @@ impl Node for DbiniNode {
             lambda_silhouette: params.lambda_silhouette,
             lambda_back_normal: params.lambda_back_normal,
         };
-        let mut monitor = |it: usize, max: usize, energy: f64| {
-            ctx.progress(it as f32 / max as f32, &format!("IRLS iteration {it}, energy {energy:.3}"));
-            ctx.check_cancelled().map_err(|_| IntegrationError::Cancelled)
-        };
+        let mut monitor = irls_monitor(ctx);
         let result = dbini(&grid, &field_front, &field_back, &p_front, &p_back, &lambdas, &settings, &mut monitor)
             .map_err(node_error)?;
         let n = grid.n_pixels();

@@ -79,9 +79,9 @@ fn econ_settings() -> IrlsSettings {
     IrlsSettings { k: 4.0, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() }
 }
 
-#[test]
-fn dbini_on_the_synthetic_case_meets_the_reference_errors_with_gt_normals() {
-    let s = synthetic(false);
+/// d-BiNI with ECON's weights and settings on a synthetic case, and its pooled front+back
+/// errors against the ground truth.
+fn dbini_with_econ_settings(s: &Synthetic) -> (econ_bini::IrlsResult, Errors) {
     let r = dbini(
         &s.grid,
         &s.front,
@@ -95,6 +95,13 @@ fn dbini_on_the_synthetic_case_meets_the_reference_errors_with_gt_normals() {
     .unwrap();
     let n = s.grid.n_pixels();
     let e = pooled_errors(&[(&r.z[..n], &s.gt_front, 0.0), (&r.z[n..], &s.gt_back, 0.0)]);
+    (r, e)
+}
+
+#[test]
+fn dbini_on_the_synthetic_case_meets_the_reference_errors_with_gt_normals() {
+    let s = synthetic(false);
+    let (r, e) = dbini_with_econ_settings(&s);
     eprintln!(
         "d-BiNI: {} IRLS, {} CG, MAE/RMSE abs {:.3}/{:.3}, offset-free {:.3}/{:.3}",
         r.iterations(),
@@ -112,19 +119,7 @@ fn dbini_on_the_synthetic_case_meets_the_reference_errors_with_gt_normals() {
 #[test]
 fn dbini_on_noisy_normals_meets_the_reference_shape_error() {
     let s = synthetic(true);
-    let r = dbini(
-        &s.grid,
-        &s.front,
-        &s.back,
-        &s.prior_front,
-        &s.prior_back,
-        &DbiniWeights::default(),
-        &econ_settings(),
-        &mut no_monitor(),
-    )
-    .unwrap();
-    let n = s.grid.n_pixels();
-    let e = pooled_errors(&[(&r.z[..n], &s.gt_front, 0.0), (&r.z[n..], &s.gt_back, 0.0)]);
+    let (r, e) = dbini_with_econ_settings(&s);
     eprintln!("d-BiNI noisy: {} IRLS, offset-free MAE {:.3}, abs MAE {:.3}", r.iterations(), e.mae_free, e.mae_abs);
     // Issue 4 acceptance: offset-free MAE ≤ 1.25 px on noisy/ (reference 1.194).
     assert!(e.mae_free <= 1.25, "offset-free MAE {}", e.mae_free);

@@ -23,6 +23,49 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// An icosphere: the icosahedron subdivided `subdivisions` times (20·4ⁿ triangles),
+    /// vertices projected onto the sphere of `radius` about `centre` (computed in f64),
+    /// triangles counter-clockwise seen from outside. The analytic test body of every crate.
+    pub fn icosphere(subdivisions: u32, radius: f32, centre: [f32; 3]) -> Mesh {
+        let t = (1.0 + 5.0f64.sqrt()) / 2.0;
+        let normalise = |p: [f64; 3]| {
+            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            p.map(|x| x / l)
+        };
+        let mut positions: Vec<[f64; 3]> = [
+            [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
+            [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
+            [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
+        ]
+        .into_iter()
+        .map(normalise)
+        .collect();
+        let mut triangles: Vec<[u32; 3]> = vec![
+            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+            [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+            [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+            [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+        ];
+        for _ in 0..subdivisions {
+            let mut midpoint: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+            let mut next = Vec::with_capacity(triangles.len() * 4);
+            let mut mid = |a: u32, b: u32, positions: &mut Vec<[f64; 3]>| {
+                *midpoint.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    let (pa, pb) = (positions[a as usize], positions[b as usize]);
+                    positions.push(normalise([pa[0] + pb[0], pa[1] + pb[1], pa[2] + pb[2]]));
+                    positions.len() as u32 - 1
+                })
+            };
+            for [a, b, c] in triangles {
+                let (ab, bc, ca) = (mid(a, b, &mut positions), mid(b, c, &mut positions), mid(c, a, &mut positions));
+                next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+            }
+            triangles = next;
+        }
+        let positions = positions.into_iter().map(|p| [0, 1, 2].map(|k| (p[k] * radius as f64 + centre[k] as f64) as f32)).collect();
+        Mesh::new(positions, triangles)
+    }
+
     pub fn new(positions: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>) -> Self {
         Mesh { positions, triangles, ..Default::default() }
     }

@@ -2,57 +2,14 @@
 //! MakeHuman body in ../shared/data/psr/human_gt.ply.
 #![allow(dead_code)]
 
-use std::collections::HashMap;
-
 use econ_types::Mesh;
 
 /// The MakeHuman hm08 body (13,380 vertices, 26,756 triangles, metres, y up, z front).
 pub const HUMAN_GT_PLY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/psr/human_gt.ply");
 
-/// An icosphere: the icosahedron subdivided `subdivisions` times (20·4ⁿ triangles), vertices
-/// projected onto the sphere, triangles counter-clockwise seen from outside.
+/// An icosphere of `radius` about `centre` ([`Mesh::icosphere`]).
 pub fn icosphere(subdivisions: u32, radius: f32, centre: [f32; 3]) -> Mesh {
-    let t = (1.0 + 5.0f64.sqrt()) / 2.0;
-    let mut positions: Vec<[f64; 3]> = vec![
-        [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-        [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-        [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
-    ];
-    let mut triangles: Vec<[u32; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
-    ];
-    let normalise = |p: [f64; 3]| {
-        let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-        p.map(|x| x / l)
-    };
-    positions = positions.into_iter().map(normalise).collect();
-    for _ in 0..subdivisions {
-        let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
-        let mut next = Vec::with_capacity(triangles.len() * 4);
-        let mut mid = |a: u32, b: u32, positions: &mut Vec<[f64; 3]>| {
-            let key = (a.min(b), a.max(b));
-            *midpoint.entry(key).or_insert_with(|| {
-                let (pa, pb) = (positions[a as usize], positions[b as usize]);
-                positions.push(normalise([(pa[0] + pb[0]) / 2.0, (pa[1] + pb[1]) / 2.0, (pa[2] + pb[2]) / 2.0]));
-                positions.len() as u32 - 1
-            })
-        };
-        for [a, b, c] in triangles {
-            let ab = mid(a, b, &mut positions);
-            let bc = mid(b, c, &mut positions);
-            let ca = mid(c, a, &mut positions);
-            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        triangles = next;
-    }
-    let positions = positions
-        .into_iter()
-        .map(|p| [0, 1, 2].map(|k| (p[k] * radius as f64 + centre[k] as f64) as f32))
-        .collect();
-    Mesh::new(positions, triangles)
+    Mesh::icosphere(subdivisions, radius, centre)
 }
 
 /// Rotation about x then y (world_from_box = R_y(yaw)·R_x(pitch)), columns = box axes.

@@ -4,12 +4,18 @@
         → econ_normal_front.onnx, econ_normal_back.onnx: `input` [1,6,512,512] → `normal` [1,3,512,512]
     python3 tools/onnx/convert_econ.py normal --random --out-dir .econ/models/random
         → the same architecture with random weights (for timing without the weights)
+    python3 tools/onnx/convert_econ.py ifnet --ckpt data/ckpt/ifnet.ckpt --out-dir .econ/models
+        → econ_ifnet.onnx: `depth_voxels`, `body_voxels` [1,256,256,256] + `points` [1,N,3] → `occupancy` [1,N]
+    python3 tools/onnx/convert_econ.py ifnet --random [--width-scale 0.25] --out-dir .econ/models/random
+        → IF-Nets+ with random weights (fc_out bias 0.5, so the field crosses the iso level), optionally
+          with every channel count scaled down (for end-to-end runs and timing without the weights)
 
 The architecture is built by tools/onnx/archs.py (our own definition of pix2pixHD's
-GlobalGenerator, ECON §4.1). The checkpoint is read without PyTorch: a PyTorch zip checkpoint
+GlobalGenerator, ECON §4.1; of IFGeoNet, §6.2). The checkpoint is read without PyTorch: a PyTorch zip checkpoint
 is a pickle whose tensors live in separate zip members; `read_torch_checkpoint` rebuilds them
 as numpy arrays. Key names follow ECON's `Normal` LightningModule: `netG.netF.model.{i}.*`
-(front) and `netG.netB.model.{i}.*` (back).
+(front) and `netG.netB.model.{i}.*` (back); ECON's `IFGeo` LightningModule: `netG.<module>.*` with
+IFGeoNet's module names (`conv_in_partial`, `SA.attention`, `fc_out`, …).
 
 Needs: pip install numpy onnx
 """
@@ -112,6 +118,32 @@ def convert_normal(args):
         print(f"wrote {path} ({os.path.getsize(path) / 1e6:.1f} MB)")
 
 
+def convert_ifnet(args):
+    os.makedirs(args.out_dir, exist_ok=True)
+    if args.random:
+        widths = archs.ifnet_widths(args.width_scale)
+        weights = archs.random_ifnet_weights(np.random.default_rng(0), widths, out_bias=0.5)
+    else:
+        ckpt = read_torch_checkpoint(args.ckpt)
+        state = ckpt.get("state_dict", ckpt)
+        weights = sub_state_dict(state, "netG.")
+        if "conv_in_partial.weight" not in weights:
+            raise SystemExit(f"{args.ckpt}: no `netG.conv_in_partial.weight` (is this ECON's ifnet.ckpt?)")
+        widths = archs.ifnet_widths_of(weights)
+        expected = {k + ".weight" for k, _, _ in archs.ifnet_keys(widths)}
+        expected |= {k + ".bias" for k, _, has_bias in archs.ifnet_keys(widths) if has_bias}
+        missing = expected - set(weights)
+        if missing:
+            raise SystemExit(f"{args.ckpt}: IF-Nets+ lacks {sorted(missing)[:5]}… (is this ECON's ifnet.ckpt?)")
+        for key, shape, _ in archs.ifnet_keys(widths):
+            if tuple(weights[key + ".weight"].shape) != shape:
+                raise SystemExit(f"{args.ckpt}: {key}.weight has shape {weights[key + '.weight'].shape}, expected {shape}")
+    model = archs.ifnet(weights, args.resolution)
+    path = os.path.join(args.out_dir, "econ_ifnet.onnx")
+    archs.onnx.save(model, path)
+    print(f"wrote {path} ({os.path.getsize(path) / 1e6:.1f} MB, widths {widths})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
@@ -119,11 +151,19 @@ def main():
     normal.add_argument("--ckpt", help="ECON's normal.ckpt")
     normal.add_argument("--random", action="store_true", help="random weights instead of a checkpoint")
     normal.add_argument("--out-dir", default=".econ/models")
+    ifnet = sub.add_parser("ifnet", help="ECON's IF-Nets+ (ifnet.ckpt)")
+    ifnet.add_argument("--ckpt", help="ECON's ifnet.ckpt")
+    ifnet.add_argument("--random", action="store_true", help="random weights instead of a checkpoint")
+    ifnet.add_argument("--width-scale", type=float, default=1.0, help="with --random: scale every channel count")
+    ifnet.add_argument("--resolution", type=int, default=256, help="voxel resolution R of the inputs (ECON: 256)")
+    ifnet.add_argument("--out-dir", default=".econ/models")
     args = parser.parse_args()
+    if not args.random and not args.ckpt:
+        parser.error("give --ckpt or --random")
     if args.what == "normal":
-        if not args.random and not args.ckpt:
-            parser.error("give --ckpt or --random")
         convert_normal(args)
+    elif args.what == "ifnet":
+        convert_ifnet(args)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@
 pub mod anny;
 pub mod artifacts;
 pub mod body;
+pub mod from_params;
 pub mod npz;
 pub mod nodes;
 pub mod rigid;
@@ -51,5 +52,6 @@ pub fn register(registry: &mut econ_engine::NodeRegistry) -> Result<(), econ_eng
     registry.register_artifact::<Keypoints>()?;
     registry.register(nodes::AnnyNode)?;
     registry.register(nodes::SmplxNode)?;
+    registry.register(from_params::FromParamsNode)?;
     Ok(())
 }

@@ -15,6 +15,7 @@ pub fn registry() -> Result<NodeRegistry, RegistryError> {
     econ_learned::register(&mut registry)?;
     // After econ-body: both register the `body` artifact; econ-synth only ensures it.
     econ_synth::register(&mut registry)?;
+    econ_fit::register(&mut registry)?;
     registry.check()?;
     Ok(registry)
 }

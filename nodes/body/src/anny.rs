@@ -13,9 +13,9 @@ use std::sync::OnceLock;
 
 use serde::Deserialize;
 
-use crate::body::{labels_by_priority, BodyModel, BodyParams, ModelKeypoint, PosedBody, Skinning};
+use crate::body::{labels_by_priority, BodyModel, BodyParams, FitPieces, KeypointSource, ModelKeypoint, PosedBody, Skinning};
 use crate::npz::{Dim, Npz};
-use crate::rigid::{mat_mul, mat_vec, nearest_rotation, rotation_from_rotvec, sub, transpose, Mat3, Rigid, IDENTITY3};
+use crate::rigid::{left_jacobian_so3, mat_mul, mat_vec, nearest_rotation, rotation_from_rotvec, sub, transpose, Mat3, Rigid, IDENTITY3};
 use crate::BodyModelError;
 
 /// The compact model file, embedded so that the default needs no path and no network.
@@ -565,6 +565,39 @@ impl BodyModel for AnnyModel {
     }
     fn model_to_world(&self, p: [f64; 3]) -> [f64; 3] {
         [p[0], p[2], -p[1]]
+    }
+    fn fit_pieces(&self, params: &BodyParams) -> Result<FitPieces<'_>, BodyModelError> {
+        params.check_finite()?;
+        let phenotype = AnnyPhenotype::from_map(&params.shape)?;
+        let rest = self.rest_state(&phenotype)?;
+        let pose = self.pose_from_rotvecs(&params.pose_rotvecs_rad, params.root_translation_m)?;
+        let posed = self.pose_rest_state(&rest, &pose)?;
+        // W_j = W_p · U_pᵀ · [Δ_j·U_j | …] ("local-ref"): Δ_j → Exp(δ)·Δ_j rotates the subtree by
+        // W_p.R·U_pᵀ·δ about W_j's origin (U_0ᵀ·δ for the root), and Exp(θ + dθ) =
+        // Exp(J_l(θ)·dθ)·Exp(θ).
+        let u = &self.reference_orientations;
+        let twist_jacobians = (0..self.n_bones())
+            .map(|j| {
+                let theta = params.pose_rotvecs_rad.get(&self.bone_names[j]).copied().unwrap_or([0.0; 3]);
+                let frame = match self.bone_parents[j] {
+                    p if p < 0 => transpose(&u[j]),
+                    p => mat_mul(&posed.joint_poses_in_model[p as usize].rotation, &transpose(&u[p as usize])),
+                };
+                mat_mul(&frame, &left_jacobian_so3(&theta))
+            })
+            .collect();
+        let keypoint_sources =
+            self.keypoint_regressor.iter().map(|row| KeypointSource::Vertices(row.clone())).collect();
+        Ok(FitPieces {
+            posed,
+            skinned_rest_vertices: rest.rest_vertices,
+            rest_joints: rest.rest_bone_heads,
+            influences: &self.influences,
+            joint_parents: &self.bone_parents,
+            twist_jacobians,
+            translation_jacobian: transpose(&u[0]),
+            keypoint_sources,
+        })
     }
 }
 

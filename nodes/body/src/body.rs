@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::rigid::Rigid;
+use crate::rigid::{Mat3, Rigid};
 use crate::BodyModelError;
 
 /// Which frame outputs are written in.
@@ -133,6 +133,78 @@ pub struct Skinning<'a> {
     pub influences: &'a [Vec<(u16, f32)>],
 }
 
+/// Where a keypoint comes from, for derivatives.
+#[derive(Debug, Clone, PartialEq)]
+pub enum KeypointSource {
+    /// A fixed combination of posed vertices: (vertex, weight).
+    Vertices(Vec<(u32, f64)>),
+    /// The posed head of a joint.
+    Joint(usize),
+}
+
+/// What a body fitter differentiates through at one parameter set ([`BodyModel::fit_pieces`]).
+///
+/// Posed vertex `i` is `v_i = Σ_k w_ik · T_k · r_i` (T_k = `posed.skinning_transforms[k]`,
+/// r_i = `skinned_rest_vertices[i]`, (k, w_ik) = `influences[i]`). A change `dθ_j` of joint `j`'s
+/// rotation vector rotates joint `j` and everything below it by the model-frame rotation vector
+/// `ω = twist_jacobians[j] · dθ_j` about the joint's posed head; a change `dt` of
+/// `root_translation_m` moves every point by `translation_jacobian · dt`.
+#[derive(Debug, Clone)]
+pub struct FitPieces<'a> {
+    pub posed: PosedBody,
+    /// The points skinning moves: Anny's shaped rest vertices; SMPL-X's shaped and
+    /// pose-corrected vertices (the pose correctives' own derivative is not included).
+    pub skinned_rest_vertices: Vec<[f32; 3]>,
+    /// Rest joint heads, metres.
+    pub rest_joints: Vec<[f64; 3]>,
+    pub influences: &'a [Vec<(u16, f32)>],
+    /// Parent of each joint, −1 for the root; parents precede children.
+    pub joint_parents: &'a [i32],
+    pub twist_jacobians: Vec<Mat3>,
+    pub translation_jacobian: Mat3,
+    /// One per entry of `posed.keypoints`.
+    pub keypoint_sources: Vec<KeypointSource>,
+}
+
+impl FitPieces<'_> {
+    /// Whether joint `k` is `joint` or below it.
+    pub fn in_subtree(&self, joint: usize) -> Vec<bool> {
+        let mut inside = vec![false; self.joint_parents.len()];
+        inside[joint] = true;
+        for k in joint + 1..inside.len() {
+            let p = self.joint_parents[k];
+            inside[k] = p >= 0 && inside[p as usize];
+        }
+        inside
+    }
+
+    /// First-order change of every posed vertex (model frame) for a change `d_theta` of joint
+    /// `joint`'s rotation vector: `Σ_{k below joint} w_ik · ω × (T_k·r_i − head)`.
+    pub fn vertex_displacements(&self, joint: usize, d_theta: [f64; 3]) -> Vec<[f64; 3]> {
+        let omega = crate::rigid::mat_vec(&self.twist_jacobians[joint], &d_theta);
+        let head = self.posed.joints_in_model[joint];
+        let inside = self.in_subtree(joint);
+        self.skinned_rest_vertices
+            .iter()
+            .zip(self.influences)
+            .map(|(r, infl)| {
+                let r = r.map(|x| x as f64);
+                let mut d = [0.0; 3];
+                for &(k, w) in infl {
+                    if inside[k as usize] {
+                        let u = crate::rigid::sub(&self.posed.skinning_transforms[k as usize].apply(&r), &head);
+                        let c = crate::rigid::cross(&omega, &u);
+                        for a in 0..3 {
+                            d[a] += w as f64 * c[a];
+                        }
+                    }
+                }
+                d
+            })
+            .collect()
+    }
+}
+
 /// What every body model offers to the rest of the pipeline.
 pub trait BodyModel: Send + Sync {
     /// Stable identifier, e.g. `anny-default-v1` or `smplx:<blake3 of the file>`.
@@ -151,8 +223,11 @@ pub trait BodyModel: Send + Sync {
     /// The model's shape coordinate names and defaults.
     fn shape_defaults(&self) -> Vec<(String, f64)>;
     fn evaluate(&self, params: &BodyParams) -> Result<PosedBody, BodyModelError>;
-    /// Converts a model-frame point to ECON's world frame (before `scale`).
+    /// Converts a model-frame point to ECON's world frame (before `scale`). Linear and
+    /// orthonormal for every model (a change of axes).
     fn model_to_world(&self, p: [f64; 3]) -> [f64; 3];
+    /// The forward pass with the pieces analytic pose derivatives need (see [`FitPieces`]).
+    fn fit_pieces(&self, params: &BodyParams) -> Result<FitPieces<'_>, BodyModelError>;
 }
 
 /// Converts a point to the requested frame.

@@ -24,7 +24,7 @@ pub mod smplx;
 
 pub use anny::{AnnyModel, AnnyPhenotype, AnnyPose, AnnyRestState};
 pub use artifacts::{Body, Keypoint, Keypoints};
-pub use body::{BodyFrame, BodyModel, BodyParams, PosedBody, Skinning};
+pub use body::{BodyFrame, BodyModel, BodyParams, FitPieces, KeypointSource, PosedBody, Skinning};
 pub use smplx::{SmplxModel, SmplxParams};
 pub use nodes::crop_pixel_of_world;
 

@@ -178,3 +178,25 @@ pub fn nearest_rotation(m: &Mat3) -> Option<Mat3> {
 pub fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
+
+/// The left Jacobian of SO(3) at rotation vector θ: `Exp(θ + dθ) = Exp(J_l(θ)·dθ)·Exp(θ)` to
+/// first order, `J_l = I + (1 − cos φ)/φ²·[θ]× + (φ − sin φ)/φ³·[θ]×²` with φ = |θ|.
+pub fn left_jacobian_so3(theta: &[f64; 3]) -> Mat3 {
+    let phi2 = theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2];
+    let phi = phi2.sqrt();
+    // Series below 1e-4 rad: the closed form loses digits to cancellation there.
+    let (a, b) = if phi < 1e-4 {
+        (0.5 - phi2 / 24.0, 1.0 / 6.0 - phi2 / 120.0)
+    } else {
+        ((1.0 - phi.cos()) / phi2, (phi - phi.sin()) / (phi2 * phi))
+    };
+    let k = [[0.0, -theta[2], theta[1]], [theta[2], 0.0, -theta[0]], [-theta[1], theta[0], 0.0]];
+    let k2 = mat_mul(&k, &k);
+    let mut out = IDENTITY3;
+    for r in 0..3 {
+        for c in 0..3 {
+            out[r][c] += a * k[r][c] + b * k2[r][c];
+        }
+    }
+    out
+}

@@ -7,9 +7,9 @@
 
 use std::collections::BTreeMap;
 
-use crate::body::{labels_by_priority, BodyModel, BodyParams, ModelKeypoint, PosedBody, Skinning};
+use crate::body::{labels_by_priority, BodyModel, BodyParams, FitPieces, KeypointSource, ModelKeypoint, PosedBody, Skinning};
 use crate::npz::{Dim, Npz};
-use crate::rigid::{mat_mul, mat_vec, sub, Mat3, Rigid, IDENTITY3};
+use crate::rigid::{left_jacobian_so3, mat_mul, mat_vec, sub, transpose, Mat3, Rigid, IDENTITY3};
 use crate::BodyModelError;
 
 /// SMPL-X joint names (55), in file order.
@@ -325,6 +325,12 @@ impl SmplxModel {
 
     /// Full SMPL-X forward pass.
     pub fn evaluate_smplx(&self, params: &SmplxParams) -> Result<PosedBody, BodyModelError> {
+        self.evaluate_smplx_parts(params).map(|parts| parts.0)
+    }
+
+    /// The forward pass plus what derivatives need: the shaped and pose-corrected vertices
+    /// that skinning moves, and the shaped rest joints.
+    fn evaluate_smplx_parts(&self, params: &SmplxParams) -> Result<(PosedBody, Vec<[f32; 3]>, Vec<[f64; 3]>), BodyModelError> {
         params.body.check_finite()?;
         let betas = self.coefficient_vector(&params.body.shape, "beta", self.n_shape)?;
         let expression = self.coefficient_vector(&params.body.expression, "expr", self.n_expression)?;
@@ -402,13 +408,15 @@ impl SmplxModel {
                 keypoints.push(ModelKeypoint { name: name.into(), position_m: [p[0] as f64, p[1] as f64, p[2] as f64] });
             }
         }
-        Ok(PosedBody {
+        let posed = PosedBody {
             vertices_in_model: vertices,
             joints_in_model: joint_poses.iter().map(|g| g.translation).collect(),
             joint_poses_in_model: joint_poses,
             skinning_transforms: skinning,
             keypoints,
-        })
+        };
+        let skinned_rest = v_posed.chunks_exact(3).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+        Ok((posed, skinned_rest, joints))
     }
 
     /// Skinning pieces for derivatives: note that SMPL-X skins the pose-corrected vertices, so
@@ -487,5 +495,37 @@ impl BodyModel for SmplxModel {
     }
     fn model_to_world(&self, p: [f64; 3]) -> [f64; 3] {
         p
+    }
+    fn fit_pieces(&self, params: &BodyParams) -> Result<FitPieces<'_>, BodyModelError> {
+        let smplx_params = SmplxParams { body: params.clone(), flat_hand_mean: self.hands.is_none(), ..Default::default() };
+        let (posed, skinned_rest_vertices, rest_joints) = self.evaluate_smplx_parts(&smplx_params)?;
+        // R_j = G_p · R(θ_j): a change dθ_j rotates the subtree by ω = G_j · J_r(θ_j) · dθ_j
+        // (J_r(θ) = J_l(θ)ᵀ), about the joint's posed position.
+        let mut rotvecs = vec![[0.0f64; 3]; self.n_joints];
+        for (name, r) in &params.pose_rotvecs_rad {
+            if let Some(j) = self.joint_names.iter().position(|n| n == name) {
+                rotvecs[j] = *r;
+            }
+        }
+        let twist_jacobians = posed
+            .joint_poses_in_model
+            .iter()
+            .zip(&rotvecs)
+            .map(|(g, theta)| mat_mul(&g.rotation, &transpose(&left_jacobian_so3(theta))))
+            .collect();
+        let mut keypoint_sources: Vec<KeypointSource> = (0..self.n_joints).map(KeypointSource::Joint).collect();
+        if self.n_vertices == SMPLX_N_VERTICES {
+            keypoint_sources.extend(VERTEX_KEYPOINTS.iter().map(|&(_, v)| KeypointSource::Vertices(vec![(v, 1.0)])));
+        }
+        Ok(FitPieces {
+            posed,
+            skinned_rest_vertices,
+            rest_joints,
+            influences: &self.weights,
+            joint_parents: &self.parents,
+            twist_jacobians,
+            translation_jacobian: IDENTITY3,
+            keypoint_sources,
+        })
     }
 }

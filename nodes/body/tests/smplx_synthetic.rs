@@ -148,3 +148,36 @@ fn an_unknown_joint_name_is_an_error() {
     params.body.pose_rotvecs_rad.insert("left_elbow".into(), [0.1, 0.0, 0.0]);
     assert!(matches!(model.evaluate_smplx(&params), Err(BodyModelError::UnknownJoint { .. })));
 }
+
+/// The fitter's twist Jacobians: a small change of a joint's rotation vector moves the posed
+/// vertices as `FitPieces::vertex_displacements` predicts (central differences of the forward
+/// pass). Joint 2 and the root translation only: the chain's pose corrective depends on joint
+/// 1, and the fitter leaves the correctives' own derivative out (documented on `FitPieces`).
+#[test]
+fn smplx_twist_jacobians_predict_vertex_motion() {
+    use econ_body::{BodyModel, BodyParams};
+    let model = SmplxModel::from_npz_bytes(&npz(&chain_members()), "chain.npz").unwrap();
+    let mut params = BodyParams::default();
+    params.pose_rotvecs_rad = BTreeMap::from([("joint1".to_string(), [0.2, -0.1, 0.7]), ("joint2".to_string(), [0.3, 0.4, -0.5])]);
+    params.root_translation_m = [0.1, 0.2, 0.3];
+    let pieces = model.fit_pieces(&params).unwrap();
+    let h = 1e-4;
+    for axis in 0..3 {
+        let mut d_theta = [0.0; 3];
+        d_theta[axis] = 1.0;
+        let predicted = pieces.vertex_displacements(2, d_theta);
+        let (mut plus, mut minus) = (params.clone(), params.clone());
+        plus.pose_rotvecs_rad.get_mut("joint2").unwrap()[axis] += h;
+        minus.pose_rotvecs_rad.get_mut("joint2").unwrap()[axis] -= h;
+        let (vp, vm) = (model.evaluate(&plus).unwrap().vertices_in_model, model.evaluate(&minus).unwrap().vertices_in_model);
+        for v in 0..vp.len() {
+            for c in 0..3 {
+                let numeric = (vp[v][c] as f64 - vm[v][c] as f64) / (2.0 * h);
+                // f32 vertices: 1e-7 m of rounding over a 2e-4 step.
+                assert!((numeric - predicted[v][c]).abs() < 2e-3, "axis {axis} vertex {v}: {numeric} vs {}", predicted[v][c]);
+            }
+        }
+    }
+    assert_eq!(pieces.translation_jacobian, econ_body::rigid::IDENTITY3);
+    assert_eq!(pieces.keypoint_sources.len(), pieces.posed.keypoints.len());
+}

@@ -383,3 +383,27 @@ def sphere_occupancy_model(resolution, centre, radius, width):
     ]
     outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
     return g.model(inputs, outputs, "sphere_occupancy", opset=IFNET_OPSET)
+
+
+def body_occupancy_model(resolution):
+    """An IF-Nets+-signature stand-in that returns the body occupancy itself, trilinearly
+    sampled at the query points (grid_sample, align_corners, border) plus 0 × the depth voxels'
+    mean: `complete.ifnet` with it yields the voxelised body's surface as the side mesh. Checks
+    the frames of a whole ECON_IF graph without weights."""
+    g = GraphBuilder()
+    axis = g.const("axis_1", np.array([1], dtype=np.int64))
+    body = g.op("Unsqueeze", ["body_voxels", axis])
+    grid = g.op("Reshape", ["points", g.const("grid_shape", np.array([1, 1, 1, -1, 3], dtype=np.int64))])
+    occ = _sample(g, body, grid, 1)  # [1, 1, N]
+    occ = g.op("Squeeze", [occ, axis])
+    zero = g.const("zero", np.array(0.0, np.float32))
+    occ = g.op("Add", [occ, g.op("Mul", [g.op("ReduceMean", ["depth_voxels"], keepdims=0), zero])])
+    g.op("Identity", [occ], outputs=["occupancy"])
+    r = resolution
+    inputs = [
+        helper.make_tensor_value_info("depth_voxels", TensorProto.FLOAT, [1, r, r, r]),
+        helper.make_tensor_value_info("body_voxels", TensorProto.FLOAT, [1, r, r, r]),
+        helper.make_tensor_value_info("points", TensorProto.FLOAT, [1, "n_points", 3]),
+    ]
+    outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
+    return g.model(inputs, outputs, "body_occupancy", opset=IFNET_OPSET)

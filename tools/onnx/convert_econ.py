@@ -9,6 +9,9 @@
     python3 tools/onnx/convert_econ.py ifnet --random [--width-scale 0.25] --out-dir .econ/models/random
         → IF-Nets+ with random weights (fc_out bias 0.5, so the field crosses the iso level), optionally
           with every channel count scaled down (for end-to-end runs and timing without the weights)
+    python3 tools/onnx/convert_econ.py ifnet --body-occupancy --out-dir .econ/models/standin
+        → a stand-in of the same signature whose occupancy is the body voxels themselves (sampled at
+          the query points): checks an ECON_IF graph's frames end to end without the weights
 
 The architecture is built by tools/onnx/archs.py (our own definition of pix2pixHD's
 GlobalGenerator, ECON §4.1; of IFGeoNet, §6.2). The checkpoint is read without PyTorch: a PyTorch zip checkpoint
@@ -120,6 +123,11 @@ def convert_normal(args):
 
 def convert_ifnet(args):
     os.makedirs(args.out_dir, exist_ok=True)
+    if args.body_occupancy:
+        path = os.path.join(args.out_dir, "econ_ifnet.onnx")
+        archs.onnx.save(archs.body_occupancy_model(args.resolution), path)
+        print(f"wrote {path} (body-occupancy stand-in)")
+        return
     if args.random:
         widths = archs.ifnet_widths(args.width_scale)
         weights = archs.random_ifnet_weights(np.random.default_rng(0), widths, out_bias=0.5)
@@ -155,10 +163,11 @@ def main():
     ifnet.add_argument("--ckpt", help="ECON's ifnet.ckpt")
     ifnet.add_argument("--random", action="store_true", help="random weights instead of a checkpoint")
     ifnet.add_argument("--width-scale", type=float, default=1.0, help="with --random: scale every channel count")
+    ifnet.add_argument("--body-occupancy", action="store_true", help="a stand-in returning the body voxels")
     ifnet.add_argument("--resolution", type=int, default=256, help="voxel resolution R of the inputs (ECON: 256)")
     ifnet.add_argument("--out-dir", default=".econ/models")
     args = parser.parse_args()
-    if not args.random and not args.ckpt:
+    if not args.random and not args.ckpt and not getattr(args, "body_occupancy", False):
         parser.error("give --ckpt or --random")
     if args.what == "normal":
         convert_normal(args)

@@ -3,6 +3,9 @@
 
 use std::process::Command;
 
+/// Graphs whose learned weights are the user's: they must fail validation without them.
+const NEEDS_WEIGHTS: &[&str] = &["econ_if.ron", "econ_ex_photo.ron"];
+
 #[test]
 fn every_shipped_graph_validates() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -17,6 +20,9 @@ fn every_shipped_graph_validates() {
     for g in &graphs {
         if std::fs::read_to_string(g).unwrap().contains("axes:") {
             continue; // a sweep file, checked by `econ sweep --dry-run` elsewhere
+        }
+        if NEEDS_WEIGHTS.iter().any(|name| g.ends_with(name)) {
+            continue; // validated with and without the weights in tests/learned_graphs.rs
         }
         let out = Command::new(env!("CARGO_BIN_EXE_econ")).current_dir(root).arg("check").arg(g).env_remove("ECON_SMPLX").output().unwrap();
         if !out.status.success() {

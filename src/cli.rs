@@ -250,14 +250,19 @@ fn load_sweep(path: &Path) -> Option<sweep::Sweep> {
 fn dispatch(cli: Cli) -> Result<i32> {
     let registry = if cli.toy_nodes { econ_engine::testing::registry() } else { builtin::registry() };
     let mut registry = registry.context("registering the built-in nodes")?;
-    // The user's own SMPL-X file (licensed, never in graph files): fills `body.smplx`'s
-    // `model_file` wherever a graph leaves it out.
+    // The user's own SMPL-X file (licensed, never in graph files): fills the SMPL-X model
+    // file param of every node that takes one, wherever a graph leaves it out.
     if !cli.toy_nodes
         && let Some(path) = std::env::var_os("ECON_SMPLX")
     {
-        registry
-            .set_param_default("body.smplx", "model_file", &path.to_string_lossy())
-            .context("ECON_SMPLX")?;
+        for (kind, param) in [
+            ("body.smplx", "model_file"),
+            ("body.from_params", "model_file"),
+            ("body.fit", "smplx_model_file"),
+            ("landmarks.from_body", "smplx_model_file"),
+        ] {
+            registry.set_param_default(kind, param, &path.to_string_lossy()).with_context(|| format!("ECON_SMPLX for {kind}"))?;
+        }
     }
     // ONNX Runtime: `ORT_DYLIB_PATH` wins over the nodes' `onnxruntime` param (first load wins).
     if let Some(path) = std::env::var_os("ORT_DYLIB_PATH")

@@ -14,10 +14,11 @@ use econ_synth::{generate_subject, perturb_body, Family, PerturbOptions, Subject
 fn joint_error_cm(model: &AnnyModel, a: &econ_body::Body, b: &econ_body::Body) -> f64 {
     let names = default_body_joints(model);
     let mut sum = 0.0;
+    let z_only = std::env::var("ZERR").is_ok();
     for n in &names {
         let j = a.joint_names.iter().position(|x| x == n).unwrap();
         let (p, q) = (a.joints_m[j], b.joints_m[j]);
-        sum += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt() * 100.0;
+        sum += if z_only { (p[2] - q[2]).abs() * 100.0 } else { ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt() * 100.0 };
     }
     sum / names.len() as f64
 }

@@ -233,10 +233,29 @@ impl<'a> Problem<'a> {
         let state = self.state(x)?;
         let targets = targets.unwrap_or_else(|| self.targets(&state));
         let n = state.world_vertices.len();
-        let mut world = WorldGradient { vertices: vec![[0.0; 3]; n], keypoints: vec![[0.0; 3]; state.world_keypoints.len()] };
         let triangles = self.model.triangles();
-        let mut terms = data_terms(&state, triangles, &targets, self.observations, &self.options.objective, Some(&mut world));
-        let pg = backprop(&state, &world);
+        let shape_at = self.layout.shape_at();
+        let h = self.options.shape_step;
+        // The analytic part and the shape differences run side by side.
+        let (analytic, shape_terms) = rayon::join(
+            || {
+                let mut world = WorldGradient { vertices: vec![[0.0; 3]; n], keypoints: vec![[0.0; 3]; state.world_keypoints.len()] };
+                let terms = data_terms(&state, triangles, &targets, self.observations, &self.options.objective, Some(&mut world));
+                (terms, backprop(&state, &world))
+            },
+            || {
+                (0..self.options.free.shape.len())
+                    .into_par_iter()
+                    .map(|c| {
+                        let mut xs = x.to_vec();
+                        xs[shape_at + c] += h;
+                        let state = self.state(&xs)?;
+                        Ok(data_terms(&state, triangles, &targets, self.observations, &self.options.objective, None).total())
+                    })
+                    .collect::<Vec<Result<f64, FitError>>>()
+            },
+        );
+        let (mut terms, pg) = analytic;
         let mut gradient = vec![0.0; self.layout.len()];
         for (k, &j) in self.options.free.joints.iter().enumerate() {
             gradient[3 * k..3 * k + 3].copy_from_slice(&pg.rotvecs[j]);
@@ -248,23 +267,11 @@ impl<'a> Problem<'a> {
         if self.options.free.scale {
             gradient[self.layout.scale_at()] = pg.scale;
         }
-        terms.prior = self.prior(x, Some(&mut gradient));
-        let data_total = terms.total() - terms.prior;
-        let shape_at = self.layout.shape_at();
-        let h = self.options.shape_step;
-        let shape_gradient: Vec<Result<f64, FitError>> = (0..self.options.free.shape.len())
-            .into_par_iter()
-            .map(|c| {
-                let mut xs = x.to_vec();
-                xs[shape_at + c] += h;
-                let state = self.state(&xs)?;
-                let t = data_terms(&state, triangles, &targets, self.observations, &self.options.objective, None);
-                Ok((t.total() - data_total) / h)
-            })
-            .collect();
-        for (c, g) in shape_gradient.into_iter().enumerate() {
-            gradient[shape_at + c] = g?;
+        let data_total = terms.total();
+        for (c, shifted) in shape_terms.into_iter().enumerate() {
+            gradient[shape_at + c] = (shifted? - data_total) / h;
         }
+        terms.prior = self.prior(x, Some(&mut gradient));
         Ok(Evaluation { terms, gradient, targets })
     }
 }

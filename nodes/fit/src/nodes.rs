@@ -556,8 +556,8 @@ pub struct BodyMetricsNode;
 impl Node for BodyMetricsNode {
     const KIND: &'static str = "metrics.body";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "Compares a body with a reference body: mean and max 3D joint error (cm = world units × 100, as \
-        metrics.mesh) over the body joints, and the IoU of their front silhouettes.";
+    const DOC: &'static str = "Compares a body with a reference body: mean and max 3D joint error and the mean error in the \
+        image plane (cm = world units × 100, as metrics.mesh) over the body joints, and the IoU of their front silhouettes.";
     type Params = BodyMetricsParams;
     fn inputs() -> Vec<PortSpec> {
         vec![
@@ -568,7 +568,7 @@ impl Node for BodyMetricsNode {
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::required::<Metrics>("metrics", "joint_error_cm, joint_error_max_cm, silhouette_iou, n_joints")]
+        vec![PortSpec::required::<Metrics>("metrics", "joint_error_cm (3D), joint_error_xy_cm (in the image plane), joint_error_max_cm, silhouette_iou, n_joints")]
     }
     fn run(&self, _ctx: &NodeContext<'_>, params: &BodyMetricsParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
         if let Some(p) = params.validate().first() {
@@ -594,9 +594,11 @@ impl Node for BodyMetricsNode {
                 .ok_or_else(|| NodeError::invalid(format!("joints: `{name}` is missing from one of the bodies")))
         };
         let mut errors = Vec::with_capacity(names.len());
+        let mut errors_xy = Vec::with_capacity(names.len());
         for name in &names {
             let (a, b) = (position(body, name)?, position(reference, name)?);
             errors.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() * 100.0);
+            errors_xy.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() * 100.0);
         }
         let camera = Camera::orthographic(params.resolution);
         let mask_a = econ_render::render_cpu(inputs.get::<Mesh>("mesh")?, &camera, View::Front).mask;
@@ -606,6 +608,7 @@ impl Node for BodyMetricsNode {
         let mut metrics = Metrics::default();
         metrics.insert("joint_error_cm", errors.iter().sum::<f64>() / errors.len().max(1) as f64);
         metrics.insert("joint_error_max_cm", errors.iter().cloned().fold(0.0, f64::max));
+        metrics.insert("joint_error_xy_cm", errors_xy.iter().sum::<f64>() / errors_xy.len().max(1) as f64);
         metrics.insert("silhouette_iou", if union == 0 { 1.0 } else { inter as f64 / union as f64 });
         metrics.insert("n_joints", errors.len() as f64);
         Ok(Outputs::new().with("metrics", metrics))

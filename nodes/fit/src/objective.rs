@@ -21,7 +21,7 @@
 
 use econ_body::rigid::{cross, Mat3};
 use econ_body::{BodyModel, BodyParams, FitPieces, KeypointSource};
-use econ_render::{Camera, Mesh, NormalMap, View};
+use econ_render::{Camera, Mesh, NormalMap};
 
 use crate::edt::SignedDistance;
 use crate::FitError;
@@ -358,10 +358,13 @@ impl Targets {
         let r = options.render_px as usize;
         let mesh = state.mesh(triangles);
         let camera = Camera::orthographic(options.render_px);
-        let (front, back) = rayon::join(
-            || econ_render::render_cpu(&mesh, &camera, View::Front),
-            || econ_render::render_cpu(&mesh, &camera, View::Back),
-        );
+        // The state's own vertex normals: the renders need not recompute them.
+        let normals: Vec<[f64; 3]> = (0..state.world_vertices.len()).map(|v| state.world_normal(v)).collect();
+        let render = |viewpoint| {
+            econ_render::render_view_cpu_with_normals(&mesh, &camera, viewpoint, &normals)
+                .unwrap_or_else(|_| econ_render::Rendered::empty(camera.width, camera.height, econ_render::DepthKind::WorldZ))
+        };
+        let (front, back) = rayon::join(|| render(econ_render::Viewpoint::Front), || render(econ_render::Viewpoint::Back));
         let render_pixel = |p: &[f64; 3]| -> Option<(usize, usize)> {
             let half = r as f64 / 2.0;
             let (x, y) = (((p[0] + 1.0) * half).floor(), ((1.0 - p[1]) * half).floor());

@@ -42,8 +42,9 @@ fn the_default_graph_reconstructs_the_body_and_reruns_only_downstream_of_a_chang
 }
 
 /// The README's main job (graphs/econ_ex.ron) end to end at 256², then its no-swap variant
-/// on the same cache: everything upstream of the swap (subject, body, renders, d-BiNI) is
-/// reused, the swap and what depends on it reruns.
+/// on the same cache: everything upstream of the swap (subject, body, fit, renders, d-BiNI) is
+/// reused, the swap and what depends on it reruns; then the no-fit variant, which reuses the
+/// subject, the estimate and the normals and is worse without the fit.
 #[test]
 fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix() {
     let dir = std::env::temp_dir().join(format!("econ-ex-{}", std::process::id()));
@@ -60,14 +61,15 @@ fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix(
     .to_vec();
     let run = |graph: &str| run_graph(&dir, graph, &sets);
     let (ran, metrics) = run("graphs/econ_ex.ron");
-    assert_eq!(ran.len(), 15, "cold run: every node runs ({ran:?})");
+    assert_eq!(ran.len(), 18, "cold run: every node runs ({ran:?})");
     for out in ["mesh.obj", "normals.png", "normals_gt.png", "rgb.png"] {
         assert!(dir.join("out").join(out).is_file(), "{out}");
     }
-    // Seed 0 at 512² / depth 9 measures 1.99 cm; a broken stage (no prior, no completion,
-    // a flipped back side) costs several centimetres.
+    // Seed 0 at 512² / depth 9 measures 1.24 cm (1.99 cm without fitting); a broken stage (no
+    // prior, no completion, a flipped back side) costs several centimetres.
     let chamfer_cm = metrics["chamfer_cm"].as_f64().unwrap();
-    assert!(chamfer_cm < 3.5, "chamfer {chamfer_cm} cm");
+    println!("econ_ex at 256², depth 7: chamfer {chamfer_cm:.3} cm");
+    assert!(chamfer_cm < 2.5, "chamfer {chamfer_cm} cm (1.42 measured)");
     assert!(metrics["normal_l2"].as_f64().unwrap() < 0.3, "{metrics}");
     let (ran, _) = run("graphs/econ_ex_noswap.ron");
     assert_eq!(
@@ -75,5 +77,13 @@ fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix(
         ["swap", "completion", "fuse", "points", "poisson", "clean", "decimate", "metrics", "strip"],
         "the swap's params changed: it and its dependents rerun, the shared prefix is cached"
     );
+    let (ran, nofit_metrics) = run("graphs/econ_ex_nofit.ron");
+    for cached in ["subject", "estimate", "oracle", "strip_gt"] {
+        assert!(!ran.iter().any(|r| r == cached), "{cached} is shared with econ_ex and must be reused ({ran:?})");
+    }
+    assert!(ran.iter().any(|r| r == "dbini"), "the prior changed: d-BiNI reruns ({ran:?})");
+    let nofit_chamfer_cm = nofit_metrics["chamfer_cm"].as_f64().unwrap();
+    println!("econ_ex_nofit at 256², depth 7: chamfer {nofit_chamfer_cm:.3} cm");
+    assert!(chamfer_cm < nofit_chamfer_cm, "fitting must help on seed 0: {chamfer_cm} vs {nofit_chamfer_cm} cm");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -14,8 +14,16 @@ fn root() -> &'static Path {
 
 /// `econ check <graph> [--set …]` run in `dir`, so relative model paths resolve there.
 fn check(dir: &Path, graph: &str, sets: &[String]) -> Output {
+    check_with_smplx(dir, graph, sets, None)
+}
+
+/// `econ check` with `ECON_SMPLX` unset or set to `smplx`.
+fn check_with_smplx(dir: &Path, graph: &str, sets: &[String], smplx: Option<&str>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_econ"));
     c.current_dir(dir).arg("check").arg(root().join("graphs").join(graph)).env_remove("ECON_SMPLX");
+    if let Some(path) = smplx {
+        c.env("ECON_SMPLX", path);
+    }
     for s in sets {
         c.args(["--set", s]);
     }
@@ -61,7 +69,6 @@ fn econ_ex_photo_without_weights_or_inputs_fails_validation_naming_every_missing
     dir.write("params.json", r#"{"global_orient": [3.14159, 0, 0], "cam": [1.1, 0.0, 0.3]}"#);
     dir.write("SMPLX_NEUTRAL.npz", "stands in for the user's model: validation only checks that it exists");
     let models = [
-        "smplx=SMPLX_NEUTRAL.npz".to_string(),
         format!("segment.model={}", f("tiny_u2net.onnx")),
         format!("normals.model_front={}", f("tiny_normal_front.onnx")),
         format!("normals.model_back={}", f("tiny_normal_back.onnx")),
@@ -70,7 +77,7 @@ fn econ_ex_photo_without_weights_or_inputs_fails_validation_naming_every_missing
     ];
     // With every model present, the missing inputs are named (the files check runs once the
     // params are valid).
-    let out = check(&dir.0, "econ_ex_photo.ron", &models);
+    let out = check_with_smplx(&dir.0, "econ_ex_photo.ron", &models, Some("SMPLX_NEUTRAL.npz"));
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains(".econ/photo/photo.png") && err.contains(".econ/photo/smplx_params.json"), "{err}");
@@ -78,6 +85,9 @@ fn econ_ex_photo_without_weights_or_inputs_fails_validation_naming_every_missing
     let mut sets = models.to_vec();
     sets.push(format!("photo={}", f("segment_input.png")));
     sets.push("body_params=params.json".to_string());
-    let out = check(&dir.0, "econ_ex_photo.ron", &sets);
+    let out = check_with_smplx(&dir.0, "econ_ex_photo.ron", &sets, Some("SMPLX_NEUTRAL.npz"));
     assert!(out.status.success(), "{}", stderr(&out));
+    // ECON_SMPLX is what fills the body model file of both SMPL-X nodes.
+    let out = check(&dir.0, "econ_ex_photo.ron", &sets);
+    assert_eq!(out.status.code(), Some(2), "without ECON_SMPLX: {}", stderr(&out));
 }

@@ -232,7 +232,7 @@ impl Params for FromParamsParams {
     fn validate(&self) -> Vec<ParamProblem> {
         let mut problems = Vec::new();
         if self.model_file.is_empty() {
-            problems.push(ParamProblem::new("model_file", "no SMPL-X file: set it to your own SMPLX_NEUTRAL.npz"));
+            problems.push(ParamProblem::new("model_file", "no SMPL-X file: set it (or ECON_SMPLX for the CLI) to your own SMPLX_NEUTRAL.npz"));
         }
         if self.params_file.is_empty() {
             problems.push(ParamProblem::new(

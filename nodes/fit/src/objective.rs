@@ -503,29 +503,24 @@ impl Targets {
     }
 }
 
-/// The outline vertex nearest to `p` (list sorted by x).
+/// The outline vertex nearest to `p` (list sorted by x): scan both ways from `p`'s x until
+/// the x distance alone exceeds the best distance.
 fn nearest(sorted: &[([f64; 2], u32)], p: [f64; 2]) -> Option<u32> {
     let start = sorted.partition_point(|e| e.0[0] < p[0]);
     let mut best = (f64::INFINITY, None);
-    let d2 = |q: [f64; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-    for e in sorted[start..].iter() {
-        if (e.0[0] - p[0]).powi(2) > best.0 {
-            break;
+    let mut scan = |entries: &mut dyn Iterator<Item = &([f64; 2], u32)>| {
+        for e in entries {
+            if (e.0[0] - p[0]).powi(2) > best.0 {
+                break;
+            }
+            let d = (e.0[0] - p[0]).powi(2) + (e.0[1] - p[1]).powi(2);
+            if d < best.0 {
+                best = (d, Some(e.1));
+            }
         }
-        let d = d2(e.0);
-        if d < best.0 {
-            best = (d, Some(e.1));
-        }
-    }
-    for e in sorted[..start].iter().rev() {
-        if (e.0[0] - p[0]).powi(2) > best.0 {
-            break;
-        }
-        let d = d2(e.0);
-        if d < best.0 {
-            best = (d, Some(e.1));
-        }
-    }
+    };
+    scan(&mut sorted[start..].iter());
+    scan(&mut sorted[..start].iter().rev());
     best.1
 }
 
@@ -731,4 +726,27 @@ pub fn backprop(state: &BodyState<'_>, g: &WorldGradient) -> ParamGradient {
 /// Parent of each joint as an index (the kinematic tree of the pieces' model).
 fn joint_parents_of(pieces: &FitPieces<'_>) -> Vec<Option<usize>> {
     pieces.joint_parents.iter().map(|&p| (p >= 0).then_some(p as usize)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_outline_vertex_matches_brute_force() {
+        let mut state = 7u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 100.0
+        };
+        let mut points: Vec<([f64; 2], u32)> = (0..200).map(|k| ([next(), next()], k)).collect();
+        points.sort_by(|a, b| a.0[0].total_cmp(&b.0[0]));
+        for _ in 0..500 {
+            let p = [next() * 1.2 - 10.0, next() * 1.2 - 10.0];
+            let d2 = |q: [f64; 2]| (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+            let brute = points.iter().min_by(|a, b| d2(a.0).total_cmp(&d2(b.0))).unwrap().1;
+            assert_eq!(nearest(&points, p), Some(brute));
+        }
+        assert_eq!(nearest(&[], [0.0, 0.0]), None);
+    }
 }

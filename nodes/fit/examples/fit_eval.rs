@@ -1,5 +1,11 @@
 //! Fits perturbed bodies of synthetic subjects and prints joint error and silhouette IoU
-//! before and after: `cargo run --release -p econ-fit --example fit_eval -- [n_seeds] [resolution]`.
+//! before and after, for tuning the objective without the engine:
+//! `CONFIGS="WN=20;WN=40,WIN=0.5" cargo run --release -p econ-fit --example fit_eval -- [n_seeds] [resolution]`.
+//! Each `;`-separated config sets any of: ITERS, LR, SLR, WN (normal weight), WS (silhouette),
+//! WJ (landmarks), WIN (silhouette fill weight, default 1 here), WP (prior), RPX (render
+//! side), FS/FSH (scale/shape free, 1/0), PK (perturbation factor, 0 = start from the GT body),
+//! OWN (1 = fit to the GT body's own renders), ZERR (depth error only), CURVE, PHASES, DEBUGN,
+//! QUIET. Subjects are generated once and shared by the configs.
 
 use std::time::Instant;
 
@@ -61,12 +67,6 @@ fn main() {
             let k = env("PK", 1.0);
             let popts = PerturbOptions { seed, joint_noise_deg: 5.0 * k, shape_noise: 0.03 * k, translation_m: 0.015 * k, scale_noise: 0.01 * k };
             let (est, est_mesh) = perturb_body(&subject.body, &popts).unwrap();
-            if env("CHECK", 0.0) > 0.0 {
-                let (_, m0) = perturb_body(&subject.body, &PerturbOptions { seed, joint_noise_deg: 0.0, shape_noise: 0.0, translation_m: 0.0, scale_noise: 0.0 }).unwrap();
-                println!("zero-noise IoU {:.4}, n verts {} vs {}", iou(&m0, &subject.body_mesh), m0.positions.len(), subject.body_mesh.positions.len());
-                let c = Camera::orthographic(512);
-                println!("areas: est {} gt {} clothed {}", econ_render::render_cpu(&est_mesh, &c, View::Front).mask.n_inside(), econ_render::render_cpu(&subject.body_mesh, &c, View::Front).mask.n_inside(), subject.front.mask.n_inside());
-            }
             let posed_gt = model.evaluate(&subject.body.params).unwrap();
             let mut rng = 0x1234u64 ^ seed;
             let mut noise = || {
@@ -205,6 +205,3 @@ fn main() {
     );
     }
 }
-
-#[allow(dead_code)]
-fn zero_noise_check() {}

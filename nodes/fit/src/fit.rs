@@ -163,7 +163,7 @@ impl<'a> Layout<'a> {
         p
     }
 
-    /// Per-coordinate learning rate multipliers relative to the pose's.
+    /// Per-coordinate learning rates (the scale has its own).
     fn rates(&self, options: &FitOptions) -> Vec<f64> {
         let mut r = vec![options.learning_rate; self.len()];
         if self.free.scale {

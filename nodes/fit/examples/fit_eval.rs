@@ -73,7 +73,11 @@ fn main() {
                 rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                 ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 2.0 * resolution as f64 / 512.0
             };
-            let landmarks: Vec<LandmarkTarget> = econ_fit::COCO17
+            let mut names: Vec<&str> = econ_fit::COCO17.to_vec();
+            if env("FEET", 0.0) > 0.0 {
+                names.extend(["left_heel", "right_heel", "left_big_toe", "right_big_toe", "left_small_toe", "right_small_toe"]);
+            }
+            let landmarks: Vec<LandmarkTarget> = names
                 .iter()
                 .map(|name| {
                     let k = posed_gt.keypoints.iter().position(|k| k.name == *name).unwrap();

@@ -4,7 +4,8 @@
 //! Each `;`-separated config sets any of: ITERS, LR, SLR, WN (normal weight), WS (silhouette),
 //! WJ (landmarks), WIN (silhouette fill weight, default 1 here), WP (prior), RPX (render
 //! side), FS/FSH (scale/shape free, 1/0), PK (perturbation factor, 0 = start from the GT body),
-//! OWN (1 = fit to the GT body's own renders), ZERR (depth error only), CURVE, PHASES, DEBUGN,
+//! OWN (1 = fit to the GT body's own renders), FEET (1 = add the heel/toe landmarks), ZERR (depth
+//! error only), CURVE, PHASES, DEBUGN,
 //! QUIET. Subjects are generated once and shared by the configs.
 
 use std::time::Instant;

@@ -2,10 +2,12 @@
 //! are sorted.
 
 use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use crate::artifact::{Artifact, ArtifactType, DecodeError, Decoder};
-use crate::node::{Erased, ErasedNode, Node};
+use crate::node::{Erased, ErasedNode, Inputs, Node, NodeContext, NodeError, NoProgress, Outputs};
 
 type DecodeFn = fn(&[u8]) -> Result<Arc<dyn Artifact>, DecodeError>;
 
@@ -129,6 +131,21 @@ impl NodeRegistry {
     pub fn node(&self, kind: &str) -> Option<&Arc<dyn ErasedNode>> {
         self.nodes.get(kind)
     }
+
+    /// Runs one node of `kind` outside a graph and without the cache (tests, tools): params
+    /// from RON text, validated first; files resolve against the current directory.
+    pub fn run_node(&self, kind: &str, params_ron: &str, inputs: &Inputs, threads: usize) -> Result<Outputs, NodeError> {
+        let node = self.node(kind).ok_or_else(|| NodeError::invalid(format!("unknown node kind `{kind}`")))?;
+        let params = node.parse_params(params_ron).map_err(|e| NodeError::invalid(format!("params of {kind}: {e}")))?;
+        let problems = params.validate();
+        if !problems.is_empty() {
+            let listed: Vec<String> = problems.iter().map(|p| format!("{}: {}", p.field, p.message)).collect();
+            return Err(NodeError::invalid(format!("params of {kind}: {}", listed.join("; "))));
+        }
+        let cancel = AtomicBool::new(false);
+        let ctx = NodeContext::new(kind, threads.max(1), Path::new("."), &NoProgress, &cancel);
+        node.run(&ctx, params.as_ref(), inputs)
+    }
     pub fn artifact(&self, type_name: &str) -> Option<&ArtifactInfo> {
         self.artifacts.get(type_name)
     }
@@ -142,5 +159,24 @@ impl NodeRegistry {
     /// Artifact types, sorted.
     pub fn artifacts(&self) -> impl Iterator<Item = &ArtifactInfo> + '_ {
         self.artifacts.values()
+    }
+}
+
+#[cfg(test)]
+mod run_node_tests {
+    use crate::testing::{registry, Number};
+    use crate::Inputs;
+
+    #[test]
+    fn runs_a_kind_and_reports_unknown_kinds_and_invalid_params() {
+        let reg = registry().unwrap();
+        let out = reg.run_node("toy.const", "(value: 2.5)", &Inputs::default(), 1).unwrap();
+        assert_eq!(out.get::<Number>("value").map(|n| n.0), Some(2.5));
+        let unknown = reg.run_node("toy.nothing", "()", &Inputs::default(), 1).unwrap_err().to_string();
+        assert!(unknown.contains("unknown node kind `toy.nothing`"), "{unknown}");
+        let invalid = reg.run_node("toy.round", "(step: -1.0)", &Inputs::default(), 1).unwrap_err().to_string();
+        assert!(invalid.contains("step: must be positive"), "{invalid}");
+        let unparsable = reg.run_node("toy.const", "(colour: 3)", &Inputs::default(), 1).unwrap_err().to_string();
+        assert!(unparsable.contains("params of toy.const"), "{unparsable}");
     }
 }

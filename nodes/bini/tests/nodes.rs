@@ -1,9 +1,7 @@
 //! The `bini`, `dbini` and `eval.depth_error` nodes through the registry: outputs, frames,
 //! and clear errors for degenerate input.
 
-use std::sync::atomic::AtomicBool;
-
-use econ_engine::{Inputs, NodeContext, NodeError, NodeRegistry, NoProgress, Outputs};
+use econ_engine::{Inputs, NodeError, NodeRegistry, Outputs};
 use econ_types::{Camera, DepthKind, DepthMap, Mask, Mesh, Metrics, NormalMap, Projection};
 
 fn registry() -> NodeRegistry {
@@ -13,13 +11,7 @@ fn registry() -> NodeRegistry {
 }
 
 fn run(kind: &str, params: &str, inputs: &Inputs) -> Result<Outputs, NodeError> {
-    let reg = registry();
-    let node = reg.node(kind).unwrap();
-    let params = node.parse_params(params).unwrap();
-    assert!(params.validate().is_empty(), "{:?}", params.validate());
-    let cancel = AtomicBool::new(false);
-    let ctx = NodeContext::new("t", 1, std::path::Path::new("."), &NoProgress, &cancel);
-    node.run(&ctx, params.as_ref(), inputs)
+    registry().run_node(kind, params, inputs, 1)
 }
 
 /// A front-facing sphere cap of `radius_px` on an n×n grid, world-frame normals; and its

@@ -3,10 +3,8 @@
 //! mask, NaN normals, no landmarks, unknown landmark names, SMPL-X without its file) gives a
 //! clear error or the documented fallback.
 
-use std::sync::atomic::AtomicBool;
-
 use econ_body::Body;
-use econ_engine::{Inputs, NodeContext, NodeError, NodeRegistry, NoProgress, Outputs};
+use econ_engine::{Inputs, NodeError, NodeRegistry, Outputs};
 use econ_fit::{Landmark, Landmarks, LossCurve};
 use econ_synth::{generate_subject, perturb_body, Family, PerturbOptions, Subject, SubjectSpec};
 use econ_types::{Mask, Mesh, Metrics, NormalMap};
@@ -19,13 +17,7 @@ fn registry() -> NodeRegistry {
 }
 
 fn run(kind: &str, params: &str, inputs: &Inputs) -> Result<Outputs, NodeError> {
-    let reg = registry();
-    let node = reg.node(kind).unwrap();
-    let params = node.parse_params(params).unwrap();
-    assert!(params.validate().is_empty(), "{:?}", params.validate());
-    let cancel = AtomicBool::new(false);
-    let ctx = NodeContext::new("t", 1, std::path::Path::new("."), &NoProgress, &cancel);
-    node.run(&ctx, params.as_ref(), inputs)
+    registry().run_node(kind, params, inputs, 2)
 }
 
 fn subject(seed: u64, family: Family, resolution: u32) -> Subject {

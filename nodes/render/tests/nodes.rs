@@ -2,9 +2,7 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-
-use econ_engine::{Inputs, NodeContext, NodeRegistry, NoProgress};
+use econ_engine::{Inputs, NodeRegistry};
 use econ_types::{Camera, DepthMap, FaceIndexMap, Image, Mask, NormalMap, Projection};
 
 fn registry() -> NodeRegistry {
@@ -15,12 +13,7 @@ fn registry() -> NodeRegistry {
 }
 
 fn run(kind: &str, params: &str, inputs: &Inputs) -> Result<econ_engine::Outputs, econ_engine::NodeError> {
-    let registry = registry();
-    let node = registry.node(kind).unwrap();
-    let params = node.parse_params(params).unwrap();
-    let cancel = AtomicBool::new(false);
-    let ctx = NodeContext::new("render", 2, std::path::Path::new("."), &NoProgress, &cancel);
-    node.run(&ctx, params.as_ref(), inputs)
+    registry().run_node(kind, params, inputs, 2)
 }
 
 #[test]

@@ -215,6 +215,19 @@ def tiny_front_normal_model(rng, height, width):
 IFNET_OPSET = 20  # GridSample on 5-D inputs
 
 
+def _ifnet_model(g, resolution, name):
+    """The IF-Nets+ signature every IF-Nets+-shaped model shares: `depth_voxels` and
+    `body_voxels` [1, r, r, r], `points` [1, N, 3] in, `occupancy` [1, N] out."""
+    r = resolution
+    inputs = [
+        helper.make_tensor_value_info("depth_voxels", TensorProto.FLOAT, [1, r, r, r]),
+        helper.make_tensor_value_info("body_voxels", TensorProto.FLOAT, [1, r, r, r]),
+        helper.make_tensor_value_info("points", TensorProto.FLOAT, [1, "n_points", 3]),
+    ]
+    outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
+    return g.model(inputs, outputs, name, opset=IFNET_OPSET)
+
+
 def ifnet_widths(scale=1.0):
     """Channel widths of IFGeoNet, optionally scaled down (≥ 1 channel each) for test models."""
     full = {"partial": 16, "body": 4, "fusion": 32, "c0": 32, "c1": 64, "c2": 128, "c3": 128, "c4": 128,
@@ -349,14 +362,7 @@ def ifnet(weights, resolution, name="econ_ifnet"):
     x = relu(fc(x, "fc_2"))
     x = fc(x, "fc_out")  # [1, 1, N]
     g.op("Squeeze", [x, unsqueeze_axis], outputs=["occupancy"])
-    r = resolution
-    inputs = [
-        helper.make_tensor_value_info("depth_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("body_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("points", TensorProto.FLOAT, [1, "n_points", 3]),
-    ]
-    outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
-    return g.model(inputs, outputs, name, opset=IFNET_OPSET)
+    return _ifnet_model(g, resolution, name)
 
 
 def sphere_occupancy_model(resolution, centre, radius, width):
@@ -375,14 +381,7 @@ def sphere_occupancy_model(resolution, centre, radius, width):
     for inp in ("depth_voxels", "body_voxels"):
         occ = g.op("Add", [occ, g.op("Mul", [g.op("ReduceMean", [inp], keepdims=0), zero])])
     g.op("Identity", [occ], outputs=["occupancy"])
-    r = resolution
-    inputs = [
-        helper.make_tensor_value_info("depth_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("body_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("points", TensorProto.FLOAT, [1, "n_points", 3]),
-    ]
-    outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
-    return g.model(inputs, outputs, "sphere_occupancy", opset=IFNET_OPSET)
+    return _ifnet_model(g, resolution, "sphere_occupancy")
 
 
 def body_occupancy_model(resolution):
@@ -399,11 +398,4 @@ def body_occupancy_model(resolution):
     zero = g.const("zero", np.array(0.0, np.float32))
     occ = g.op("Add", [occ, g.op("Mul", [g.op("ReduceMean", ["depth_voxels"], keepdims=0), zero])])
     g.op("Identity", [occ], outputs=["occupancy"])
-    r = resolution
-    inputs = [
-        helper.make_tensor_value_info("depth_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("body_voxels", TensorProto.FLOAT, [1, r, r, r]),
-        helper.make_tensor_value_info("points", TensorProto.FLOAT, [1, "n_points", 3]),
-    ]
-    outputs = [helper.make_tensor_value_info("occupancy", TensorProto.FLOAT, [1, "n_points"])]
-    return g.model(inputs, outputs, "body_occupancy", opset=IFNET_OPSET)
+    return _ifnet_model(g, resolution, "body_occupancy")

@@ -328,7 +328,12 @@ the body, whose params reproduce the placement.";
 }
 
 #[cfg(test)]
+#[path = "../tests/support/npz.rs"]
+mod test_npz;
+
+#[cfg(test)]
 mod tests {
+    use super::test_npz::{f64_npy, npy, npz};
     use super::*;
 
     #[test]
@@ -359,36 +364,6 @@ mod tests {
         assert!(bad_cam.camera().is_err());
     }
 
-    /// `.npy` v1.0 bytes of a little-endian array (`descr` like `<f8`).
-    fn npy(descr: &str, shape: &[usize], payload: Vec<u8>) -> Vec<u8> {
-        let dims: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
-        let shape_text = if shape.len() == 1 { format!("({},)", shape[0]) } else { format!("({})", dims.join(", ")) };
-        let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
-        while (10 + header.len() + 1) % 64 != 0 {
-            header.push(' ');
-        }
-        header.push('\n');
-        let mut out = b"\x93NUMPY\x01\x00".to_vec();
-        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        out.extend_from_slice(header.as_bytes());
-        out.extend(payload);
-        out
-    }
-
-    fn f64s(shape: &[usize], v: &[f64]) -> Vec<u8> {
-        npy("<f8", shape, v.iter().flat_map(|x| x.to_le_bytes()).collect())
-    }
-
-    fn npz(members: Vec<(&str, Vec<u8>)>) -> Vec<u8> {
-        use std::io::Write;
-        let mut writer = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
-        for (name, bytes) in members {
-            writer.start_file(format!("{name}.npy"), zip::write::SimpleFileOptions::default()).unwrap();
-            writer.write_all(&bytes).unwrap();
-        }
-        writer.finish().unwrap().into_inner()
-    }
-
     /// `.npz` bytes of a 3-joint SMPL-X-layout chain (the keys `SmplxModel` reads).
     fn chain_npz() -> Vec<u8> {
         let (n_v, n_j) = (4, 3);
@@ -398,13 +373,13 @@ mod tests {
         for j in 0..n_j {
             j_regressor[j * n_v + j] = 1.0;
         }
-        npz(vec![
-            ("v_template", f64s(&[n_v, 3], &[0.1, 0.2, 0.0, 0.3, -0.2, 0.1, 0.5, -0.4, 0.0, 0.2, -0.6, 0.2])),
+        npz(&[
+            ("v_template", f64_npy(&[n_v, 3], &[0.1, 0.2, 0.0, 0.3, -0.2, 0.1, 0.5, -0.4, 0.0, 0.2, -0.6, 0.2])),
             ("f", npy("<i4", &[2, 3], [0i32, 1, 3, 1, 2, 3].iter().flat_map(|v| v.to_le_bytes()).collect())),
-            ("shapedirs", f64s(&[n_v, 3, 1], &shapedirs)),
-            ("posedirs", f64s(&[n_v, 3, 9 * (n_j - 1)], &vec![0.0; n_v * 3 * 9 * (n_j - 1)])),
-            ("J_regressor", f64s(&[n_j, n_v], &j_regressor)),
-            ("weights", f64s(&[n_v, n_j], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 0.5])),
+            ("shapedirs", f64_npy(&[n_v, 3, 1], &shapedirs)),
+            ("posedirs", f64_npy(&[n_v, 3, 9 * (n_j - 1)], &vec![0.0; n_v * 3 * 9 * (n_j - 1)])),
+            ("J_regressor", f64_npy(&[n_j, n_v], &j_regressor)),
+            ("weights", f64_npy(&[n_v, n_j], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 0.5])),
             (
                 "kintree_table",
                 npy("<u4", &[2, n_j], [u32::MAX, 0, 1, 0, 1, 2].iter().flat_map(|v| v.to_le_bytes()).collect()),
@@ -414,12 +389,12 @@ mod tests {
 
     #[test]
     fn an_npz_of_estimator_arrays_reads_like_the_json_whatever_their_rank() {
-        let bytes = npz(vec![
-            ("global_orient", f64s(&[1, 3], &[3.1, 0.0, 0.1])),
-            ("body_pose", f64s(&[1, 2, 3], &[0.0, 0.0, 0.5, 0.2, 0.0, 0.0])),
-            ("betas", f64s(&[2], &[0.8, -0.1])),
-            ("cam", f64s(&[3], &[1.15, 0.02, 0.3])),
-            ("flat_hand_mean", f64s(&[], &[0.0])),
+        let bytes = npz(&[
+            ("global_orient", f64_npy(&[1, 3], &[3.1, 0.0, 0.1])),
+            ("body_pose", f64_npy(&[1, 2, 3], &[0.0, 0.0, 0.5, 0.2, 0.0, 0.0])),
+            ("betas", f64_npy(&[2], &[0.8, -0.1])),
+            ("cam", f64_npy(&[3], &[1.15, 0.02, 0.3])),
+            ("flat_hand_mean", f64_npy(&[], &[0.0])),
         ]);
         let estimate = EstimatedSmplx::from_bytes(&bytes, "p.npz").unwrap();
         assert_eq!(estimate.global_orient, vec![3.1, 0.0, 0.1]);
@@ -428,7 +403,7 @@ mod tests {
         assert_eq!(estimate.camera().unwrap(), (1.15, 0.02, 0.3));
         assert!(!estimate.flat_hand_mean);
         assert!(estimate.left_hand_pose.is_empty());
-        let without_cam = npz(vec![("global_orient", f64s(&[3], &[0.0, 0.0, 0.0]))]);
+        let without_cam = npz(&[("global_orient", f64_npy(&[3], &[0.0, 0.0, 0.0]))]);
         let err = EstimatedSmplx::from_bytes(&without_cam, "p.npz").unwrap_err();
         assert!(err.to_string().contains("`cam`"), "{err}");
     }

@@ -2,42 +2,12 @@
 //! (no SMPL-X data is ever shipped): a 3-joint chain whose posed vertices, joints and pose
 //! correctives are computed by hand below, and files with a missing key or a wrong shape.
 
+mod support;
+
 use std::collections::BTreeMap;
-use std::io::{Cursor, Write};
 
 use econ_body::{BodyModelError, SmplxModel, SmplxParams};
-
-/// `.npy` v1.0 bytes for a little-endian array (`descr` like `<f8`, `<u4`).
-fn npy(descr: &str, shape: &[usize], payload: Vec<u8>) -> Vec<u8> {
-    let shape_text = match shape.len() {
-        1 => format!("({},)", shape[0]),
-        _ => format!("({})", shape.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ")),
-    };
-    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend(payload);
-    out
-}
-
-fn f64_npy(shape: &[usize], values: &[f64]) -> Vec<u8> {
-    assert_eq!(shape.iter().product::<usize>(), values.len());
-    npy("<f8", shape, values.iter().flat_map(|v| v.to_le_bytes()).collect())
-}
-
-fn npz(members: &[(&str, Vec<u8>)]) -> Vec<u8> {
-    let mut writer = zip::ZipWriter::new(Cursor::new(Vec::new()));
-    for (name, bytes) in members {
-        writer.start_file(format!("{name}.npy"), zip::write::SimpleFileOptions::default()).unwrap();
-        writer.write_all(bytes).unwrap();
-    }
-    writer.finish().unwrap().into_inner()
-}
+use support::npz::{f64_npy, npy, npz};
 
 const N_VERTICES: usize = 4;
 const N_JOINTS: usize = 3;

@@ -6,6 +6,7 @@
 //! away from the camera (orthographic) or log-depth (perspective).
 
 use crate::grid::{NO_PIXEL, PixelGrid};
+use crate::par::chunked2;
 use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
     SLOT_UP,
@@ -174,8 +175,8 @@ enum EdgeWeights {
     HalfAtMaskEdge,
 }
 
-/// Updates the weights from `z` (this side's unknowns start at `offset`) and returns the
-/// bilateral energy `Σ w r²` with the new weights.
+/// Updates the weights from `z` (this side's unknowns) and returns the bilateral energy
+/// `Σ w r²` with the new weights. Pixels are independent: runs in parallel chunks.
 fn update_weights(
     grid: &PixelGrid,
     field: &NormalField,
@@ -184,37 +185,47 @@ fn update_weights(
     mode: EdgeWeights,
     weights: &mut SideWeights,
 ) -> f64 {
-    let mut energy = 0.0;
-    for i in 0..grid.n_pixels() {
-        let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
-        let zi = z[i];
-        let nzv = field.nz_vertical[i];
-        let nzh = field.nz_horizontal[i];
-        let a1 = if u != NO_PIXEL { nzv * (z[u as usize] - zi) } else { 0.0 };
-        let a2 = if d != NO_PIXEL { nzv * (zi - z[d as usize]) } else { 0.0 };
-        let a3 = if r != NO_PIXEL { nzh * (z[r as usize] - zi) } else { 0.0 };
-        let a4 = if l != NO_PIXEL { nzh * (zi - z[l as usize]) } else { 0.0 };
-        let mut wu = sigmoid(a2 * a2 - a1 * a1, k);
-        let mut wv = sigmoid(a4 * a4 - a3 * a3, k);
-        if mode == EdgeWeights::HalfAtMaskEdge {
-            if u == NO_PIXEL || d == NO_PIXEL {
-                wu = 0.5;
+    chunked2(&mut weights.wu, &mut weights.wv, |range, wu_out, wv_out| {
+        let mut energy = 0.0;
+        for ((wu_o, wv_o), i) in wu_out.iter_mut().zip(wv_out.iter_mut()).zip(range) {
+            let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
+            let zi = z[i];
+            let nzv = field.nz_vertical[i];
+            let nzh = field.nz_horizontal[i];
+            let a1 = if u != NO_PIXEL { nzv * (z[u as usize] - zi) } else { 0.0 };
+            let a2 = if d != NO_PIXEL { nzv * (zi - z[d as usize]) } else { 0.0 };
+            let a3 = if r != NO_PIXEL { nzh * (z[r as usize] - zi) } else { 0.0 };
+            let a4 = if l != NO_PIXEL { nzh * (zi - z[l as usize]) } else { 0.0 };
+            let mut wu = sigmoid(a2 * a2 - a1 * a1, k);
+            let mut wv = sigmoid(a4 * a4 - a3 * a3, k);
+            if mode == EdgeWeights::HalfAtMaskEdge {
+                if u == NO_PIXEL || d == NO_PIXEL {
+                    wu = 0.5;
+                }
+                if l == NO_PIXEL || r == NO_PIXEL {
+                    wv = 0.5;
+                }
             }
-            if l == NO_PIXEL || r == NO_PIXEL {
-                wv = 0.5;
-            }
+            let (nx, ny) = (field.nx[i], field.ny[i]);
+            let (r1, r2, r3, r4) = (a1 + nx, a2 + nx, a3 + ny, a4 + ny);
+            energy += wu * r1 * r1 + (1.0 - wu) * r2 * r2 + wv * r3 * r3 + (1.0 - wv) * r4 * r4;
+            *wu_o = wu;
+            *wv_o = wv;
         }
-        let (nx, ny) = (field.nx[i], field.ny[i]);
-        let (r1, r2, r3, r4) = (a1 + nx, a2 + nx, a3 + ny, a4 + ny);
-        energy += wu * r1 * r1 + (1.0 - wu) * r2 * r2 + wv * r3 * r3 + (1.0 - wv) * r4 * r4;
-        weights.wu[i] = wu;
-        weights.wv[i] = wv;
-    }
-    energy
+        energy
+    })
 }
 
 /// Writes this side's `AᵀWA` edge weights into `op` (nodes `offset..offset + n`) and `AᵀWb`
-/// into `rhs`. Zeroes the side's weights first; leaves `shift` alone.
+/// into `rhs`; leaves `shift` and the partner slot alone.
+///
+/// Each pixel `i` owns four weighted finite-difference rows: "up" `nzv_i (z_up − z_i) ≈ −nx_i`
+/// with weight `wu_i`, "down" `nzv_i (z_i − z_down) ≈ −nx_i` with `1 − wu_i`, "right"
+/// `nzh_i (z_right − z_i) ≈ −ny_i` with `wv_i`, "left" `nzh_i (z_i − z_left) ≈ −ny_i` with
+/// `1 − wv_i`. A row `c (z_a − z_b) ≈ −n` of weight `w` adds `w c²` to the edge (a, b), `−w c n`
+/// to `rhs_a` and `+w c n` to `rhs_b`. Every edge and right-hand side is gathered from the rows
+/// that touch it (the pixel's own and its neighbours'), so pixels are independent and the pass
+/// runs in parallel chunks.
 fn assemble_side(
     grid: &PixelGrid,
     field: &NormalField,
@@ -224,57 +235,45 @@ fn assemble_side(
     rhs: &mut [f64],
 ) {
     let n = grid.n_pixels();
-    for i in 0..n {
-        let w = &mut op.weight[offset + i];
-        for s in [SLOT_UP, SLOT_DOWN, SLOT_LEFT, SLOT_RIGHT] {
-            w[s] = 0.0;
-        }
-        rhs[offset + i] = 0.0;
-    }
-    for i in 0..n {
-        let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
-        let (nx, ny) = (field.nx[i], field.ny[i]);
-        let nzv = field.nz_vertical[i];
-        let nzh = field.nz_horizontal[i];
-        let (wu, wv) = (weights.wu[i], weights.wv[i]);
-        let gi = offset + i;
-        let mut row = |neighbour: u32, slot_i: usize, slot_j: usize, w: f64, nz: f64, n: f64, toward_neighbour: bool| {
-            if neighbour != NO_PIXEL {
-                add_difference_row(op, rhs, gi, offset + neighbour as usize, (slot_i, slot_j), w, nz, n, toward_neighbour);
+    let (wu, wv) = (&weights.wu, &weights.wv);
+    let (nx, ny, nzv, nzh) = (&field.nx, &field.ny, &field.nz_vertical, &field.nz_horizontal);
+    let op_weight = &mut op.weight[offset..offset + n];
+    let rhs = &mut rhs[offset..offset + n];
+    chunked2(op_weight, rhs, |range, w_out, rhs_out| {
+        for ((w, b), i) in w_out.iter_mut().zip(rhs_out.iter_mut()).zip(range) {
+            let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
+            let mut acc = 0.0;
+            let (mut w_up, mut w_down, mut w_left, mut w_right) = (0.0, 0.0, 0.0, 0.0);
+            if u != NO_PIXEL {
+                let u = u as usize;
+                // Own "up" row and the up pixel's "down" row: both `c (z_up − z_i)`, i is b.
+                w_up = wu[i] * nzv[i] * nzv[i] + (1.0 - wu[u]) * nzv[u] * nzv[u];
+                acc += wu[i] * nzv[i] * nx[i] + (1.0 - wu[u]) * nzv[u] * nx[u];
             }
-        };
-        // Row "up": nzv (z_up − z_i) ≈ −nx, weight wu; "down": nzv (z_i − z_down) ≈ −nx, 1 − wu.
-        row(u, SLOT_UP, SLOT_DOWN, wu, nzv, nx, true);
-        row(d, SLOT_DOWN, SLOT_UP, 1.0 - wu, nzv, nx, false);
-        // Row "right": nzh (z_right − z_i) ≈ −ny, weight wv; "left": nzh (z_i − z_left) ≈ −ny, 1 − wv.
-        row(r, SLOT_RIGHT, SLOT_LEFT, wv, nzh, ny, true);
-        row(l, SLOT_LEFT, SLOT_RIGHT, 1.0 - wv, nzh, ny, false);
-    }
-}
-
-/// One weighted finite-difference row `nz·(z_j − z_i) ≈ −n` (`toward_neighbour`) or
-/// `nz·(z_i − z_j) ≈ −n` between pixel `gi` and its neighbour `gj`: adds `w·nz²` to the edge
-/// in both nodes' slots and `±w·nz·n` to the two right-hand sides.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn add_difference_row(
-    op: &mut Laplacian,
-    rhs: &mut [f64],
-    gi: usize,
-    gj: usize,
-    (slot_i, slot_j): (usize, usize),
-    w: f64,
-    nz: f64,
-    n: f64,
-    toward_neighbour: bool,
-) {
-    let c = w * nz * nz;
-    op.weight[gi][slot_i] += c;
-    op.weight[gj][slot_j] += c;
-    let t = w * nz * n;
-    let (plus, minus) = if toward_neighbour { (gi, gj) } else { (gj, gi) };
-    rhs[minus] -= t;
-    rhs[plus] += t;
+            if d != NO_PIXEL {
+                let d = d as usize;
+                // Own "down" row and the down pixel's "up" row: both `c (z_i − z_down)`, i is a.
+                w_down = (1.0 - wu[i]) * nzv[i] * nzv[i] + wu[d] * nzv[d] * nzv[d];
+                acc -= (1.0 - wu[i]) * nzv[i] * nx[i] + wu[d] * nzv[d] * nx[d];
+            }
+            if r != NO_PIXEL {
+                let r = r as usize;
+                w_right = wv[i] * nzh[i] * nzh[i] + (1.0 - wv[r]) * nzh[r] * nzh[r];
+                acc += wv[i] * nzh[i] * ny[i] + (1.0 - wv[r]) * nzh[r] * ny[r];
+            }
+            if l != NO_PIXEL {
+                let l = l as usize;
+                w_left = (1.0 - wv[i]) * nzh[i] * nzh[i] + wv[l] * nzh[l] * nzh[l];
+                acc -= (1.0 - wv[i]) * nzh[i] * ny[i] + wv[l] * nzh[l] * ny[l];
+            }
+            w[SLOT_UP] = w_up;
+            w[SLOT_DOWN] = w_down;
+            w[SLOT_LEFT] = w_left;
+            w[SLOT_RIGHT] = w_right;
+            *b = acc;
+        }
+        0.0
+    });
 }
 
 /// The operator's neighbour structure for `n_layers` copies of the grid (layer partners linked
@@ -304,7 +303,7 @@ fn structure(grid: &PixelGrid, n_layers: usize, partner_link: Option<&[bool]>) -
             coords.push(NodeCoord { layer: layer as u8, row, col });
         }
     }
-    let op = Laplacian { nbr, weight: vec![[0.0; N_SLOTS]; total], shift: vec![0.0; total], diag: vec![0.0; total] };
+    let op = Laplacian { nbr, weight: vec![[0.0; N_SLOTS]; total], shift: vec![0.0; total] };
     (op, coords)
 }
 
@@ -395,7 +394,6 @@ pub fn bini(
             let offset = prior_offset(p, &z);
             z.iter_mut().for_each(|v| *v += offset);
         }
-        op.update_diag();
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         energy = update_weights(grid, field, &z, settings.k, EdgeWeights::Bini, &mut weights);
@@ -425,7 +423,7 @@ fn solve_irls_step(
         }
         None => solver.insert(CgSolver::new(op, coords, settings.preconditioner)),
     };
-    solver.solve(op, rhs, z, settings.cg_tol, settings.cg_max_iter).iterations
+    solver.solve(rhs, z, settings.cg_tol, settings.cg_max_iter).iterations
 }
 
 /// After IRLS iteration `iteration` (0-based): reports progress, rejects a non-finite energy
@@ -537,7 +535,6 @@ pub fn dbini(
         z_front.iter_mut().for_each(|v| *v += offset_front);
         let offset_back = prior_offset(prior_back, z_back);
         z_back.iter_mut().for_each(|v| *v += offset_back);
-        op.update_diag();
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);

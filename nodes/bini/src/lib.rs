@@ -4,6 +4,7 @@ pub mod grid;
 pub mod integrate;
 pub mod mesh;
 mod nodes;
+mod par;
 mod solver;
 
 pub use grid::PixelGrid;

@@ -4,12 +4,38 @@
 //!
 //! The BiNI normal matrix `AᵀWA (+ λM)` is a graph Laplacian on the 4-neighbour pixel grid: an
 //! edge between a pixel and its upper neighbour carries `w_up·ñz_i² + (1 − w_up')·ñz_up²`, and so
-//! on. So the operator is stored matrix-free as five weights per node (up, down, left, right and
-//! the partner in the other layer for d-BiNI's front/back coupling) plus a diagonal shift (the
-//! depth-prior weight). Aggregating 2×2 pixel blocks keeps that structure on every coarse level,
-//! and the Galerkin coarse operator `PᵀAP` (P piecewise constant) is just sums of fine weights.
+//! on. The integration code assembles it matrix-free into a [`Laplacian`] (five weights per node:
+//! up, down, left, right and the partner in the other layer for d-BiNI's front/back coupling,
+//! plus a diagonal shift, the depth-prior weight).
+//!
+//! The solver works on its own copy of the operator, a [`Level`], with the nodes renumbered
+//! *red-black*: colour `(row + col + layer) mod 2`, all red nodes first, then all black ones,
+//! each block in raster order. Every neighbour of a node (including its partner, which sits in
+//! the other layer) has the other colour, so
+//! * a Gauss-Seidel half-sweep over one colour has no dependencies between its updates: it
+//!   vectorises, runs on several threads and has no loop-carried latency (the lexicographic
+//!   sweep this replaced spent most of its time waiting for the previous pixel's division);
+//! * neighbours are stored as indices into the *other* block, so the kernels read one block and
+//!   write the other with plain slices.
+//!
+//! Measured on the 512² d-BiNI case (this 2-core VM, `cargo bench -p econ-bini`, one quiet run):
+//! see the crate README's solver section for the before/after table.
+//!
+//! Aggregating 2×2 pixel blocks keeps the grid structure on every coarse level (the directions of
+//! the fine edges are kept), and the Galerkin coarse operator `PᵀAP` (P piecewise constant) is
+//! just sums of fine weights, so the hierarchy is rebuilt in O(n) per IRLS iteration.
+//!
+//! Passes over large blocks are split into fixed chunks and run on the rayon pool the engine
+//! installs; partial sums are added in chunk order, so results do not depend on the thread count.
 
-/// Neighbour slots of a node: up, down, left, right, partner in the other layer.
+use std::ops::Range;
+
+use rayon::prelude::*;
+
+use crate::par::{CHUNK, chunked, chunked2, chunked_sum};
+
+/// Neighbour slots of a node in the assembly format: up, down, left, right, partner in the
+/// other layer.
 pub(crate) const N_SLOTS: usize = 5;
 pub(crate) const SLOT_UP: usize = 0;
 pub(crate) const SLOT_DOWN: usize = 1;
@@ -17,14 +43,17 @@ pub(crate) const SLOT_LEFT: usize = 2;
 pub(crate) const SLOT_RIGHT: usize = 3;
 pub(crate) const SLOT_PARTNER: usize = 4;
 
-/// A symmetric graph Laplacian plus diagonal shift: `(A x)_i = d_i x_i − Σ_s w_is x_{nbr_is}`
-/// with `d_i = shift_i + Σ_s w_is`. Missing neighbours point at the node itself with weight 0.
+/// Grid neighbours of a node in a [`Level`] (up, down, left, right).
+const N_GRID: usize = 4;
+
+/// The assembly format: a symmetric graph Laplacian plus diagonal shift,
+/// `(A x)_i = d_i x_i − Σ_s w_is x_{nbr_is}` with `d_i = shift_i + Σ_s w_is` (the solver
+/// computes `d`). Missing neighbours point at the node itself with weight 0.
 #[derive(Debug, Clone)]
 pub(crate) struct Laplacian {
     pub nbr: Vec<[u32; N_SLOTS]>,
     pub weight: Vec<[f64; N_SLOTS]>,
     pub shift: Vec<f64>,
-    pub diag: Vec<f64>,
 }
 
 impl Laplacian {
@@ -32,141 +61,16 @@ impl Laplacian {
         self.nbr.len()
     }
 
-    /// Recomputes `diag` from `shift` and the edge weights.
-    pub fn update_diag(&mut self) {
-        for ((d, w), s) in self.diag.iter_mut().zip(&self.weight).zip(&self.shift) {
-            *d = s + w.iter().sum::<f64>();
-        }
-    }
-
+    /// `y = A x` in the assembly numbering (tests compare the solver's operator against it).
+    #[cfg(test)]
     pub fn apply(&self, x: &[f64], y: &mut [f64]) {
         for i in 0..self.n() {
-            let nb = &self.nbr[i];
-            let w = &self.weight[i];
-            let mut acc = self.diag[i] * x[i];
+            let d = self.shift[i] + self.weight[i].iter().sum::<f64>();
+            let mut acc = d * x[i];
             for s in 0..N_SLOTS {
-                acc -= w[s] * x[nb[s] as usize];
+                acc -= self.weight[i][s] * x[self.nbr[i][s] as usize];
             }
             y[i] = acc;
-        }
-    }
-
-    /// `r = b − A x`.
-    fn residual(&self, b: &[f64], x: &[f64], r: &mut [f64]) {
-        for i in 0..self.n() {
-            let nb = &self.nbr[i];
-            let w = &self.weight[i];
-            let mut acc = self.diag[i] * x[i];
-            for s in 0..N_SLOTS {
-                acc -= w[s] * x[nb[s] as usize];
-            }
-            r[i] = b[i] - acc;
-        }
-    }
-
-    fn gauss_seidel_forward(&self, b: &[f64], x: &mut [f64]) {
-        for i in 0..self.n() {
-            self.gauss_seidel_update(i, b, x);
-        }
-    }
-
-    fn gauss_seidel_backward(&self, b: &[f64], x: &mut [f64]) {
-        for i in (0..self.n()).rev() {
-            self.gauss_seidel_update(i, b, x);
-        }
-    }
-
-    #[inline]
-    fn gauss_seidel_update(&self, i: usize, b: &[f64], x: &mut [f64]) {
-        let d = self.diag[i];
-        if d <= 0.0 {
-            return;
-        }
-        let nb = &self.nbr[i];
-        let w = &self.weight[i];
-        let mut acc = b[i];
-        for s in 0..N_SLOTS {
-            acc += w[s] * x[nb[s] as usize];
-        }
-        x[i] = acc / d;
-    }
-}
-
-/// One coarse level: its operator and the map from the finer level's nodes to its nodes.
-#[derive(Debug, Clone)]
-struct CoarseLevel {
-    op: Laplacian,
-    parent_of_fine: Vec<u32>,
-}
-
-/// Dense LDLᵀ of the coarsest operator; pivots that vanish (the constant null space of each
-/// connected component without a prior) are dropped, which gives a consistent pseudo-solve.
-#[derive(Debug, Clone, Default)]
-struct DenseFactor {
-    n: usize,
-    l: Vec<f64>,
-    d_inv: Vec<f64>,
-}
-
-impl DenseFactor {
-    fn factor(op: &Laplacian) -> Self {
-        let n = op.n();
-        let mut a = vec![0.0; n * n];
-        for i in 0..n {
-            a[i * n + i] += op.diag[i];
-            for s in 0..N_SLOTS {
-                let j = op.nbr[i][s] as usize;
-                a[i * n + j] -= op.weight[i][s];
-            }
-        }
-        let scale = op.diag.iter().fold(0.0f64, |m, &d| m.max(d.abs())).max(f64::MIN_POSITIVE);
-        let pivot_floor = 1e-10 * scale;
-        let mut l = vec![0.0; n * n];
-        let mut d = vec![0.0; n];
-        let mut d_inv = vec![0.0; n];
-        for j in 0..n {
-            let mut dj = a[j * n + j];
-            for k in 0..j {
-                dj -= l[j * n + k] * l[j * n + k] * d[k];
-            }
-            d[j] = dj;
-            let keep = dj > pivot_floor;
-            d_inv[j] = if keep { 1.0 / dj } else { 0.0 };
-            l[j * n + j] = 1.0;
-            for i in j + 1..n {
-                if !keep {
-                    l[i * n + j] = 0.0;
-                    continue;
-                }
-                let mut v = a[i * n + j];
-                for k in 0..j {
-                    v -= l[i * n + k] * l[j * n + k] * d[k];
-                }
-                l[i * n + j] = v / dj;
-            }
-        }
-        DenseFactor { n, l, d_inv }
-    }
-
-    fn solve(&self, b: &[f64], x: &mut [f64]) {
-        let n = self.n;
-        x[..n].copy_from_slice(&b[..n]);
-        for i in 0..n {
-            let mut v = x[i];
-            for k in 0..i {
-                v -= self.l[i * n + k] * x[k];
-            }
-            x[i] = v;
-        }
-        for i in 0..n {
-            x[i] *= self.d_inv[i];
-        }
-        for i in (0..n).rev() {
-            let mut v = x[i];
-            for k in i + 1..n {
-                v -= self.l[k * n + i] * x[k];
-            }
-            x[i] = v;
         }
     }
 }
@@ -179,176 +83,624 @@ pub(crate) struct NodeCoord {
     pub col: u32,
 }
 
-/// A multigrid hierarchy over a fixed pixel-graph structure. The aggregation (which pixels
-/// form which coarse node) is built once; [`Multigrid::update`] recomputes the coarse weights
-/// after the IRLS weights change, which costs about one fine matrix-vector product.
+impl NodeCoord {
+    fn colour(&self) -> usize {
+        ((self.row + self.col + self.layer as u32) & 1) as usize
+    }
+}
+
+/// The number type of a [`Level`]: f64 for the CG's operator, f32 for the multigrid hierarchy
+/// (the V-cycle only needs to be a good approximate inverse, and half the bytes per node is
+/// what its memory-bound sweeps are limited by).
+pub(crate) trait Real:
+    Copy
+    + Send
+    + Sync
+    + PartialOrd
+    + std::fmt::Debug
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + 'static
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn from_f64(v: f64) -> Self;
+    fn to_f64(self) -> f64;
+    /// Stands in for an empty other block, so that "missing neighbour = index 0" reads a 0.
+    fn empty_block() -> &'static [Self];
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn empty_block() -> &'static [Self] {
+        static ZERO: [f64; 1] = [0.0];
+        &ZERO
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn from_f64(v: f64) -> Self {
+        v as f32
+    }
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    fn empty_block() -> &'static [Self] {
+        static ZERO: [f32; 1] = [0.0];
+        &ZERO
+    }
+}
+
+/// A coupling between a node and its partner in the other layer (d-BiNI's silhouette term).
+#[derive(Debug, Clone, Copy)]
+struct Partner<T> {
+    node: u32,
+    other: u32,
+    weight: T,
+}
+
+/// One level of the operator in red-black numbering: nodes `0..n_red` are red, the rest black.
+/// `nbr` of a red node indexes the black block (0-based), of a black node the red block; a
+/// missing neighbour is index 0 with weight 0.
+#[derive(Debug, Clone)]
+pub(crate) struct Level<T> {
+    n_red: usize,
+    nbr: Vec<[u32; N_GRID]>,
+    weight: Vec<[T; N_GRID]>,
+    shift: Vec<T>,
+    diag: Vec<T>,
+    /// `1/diag`, 0 where the diagonal vanishes (an isolated node without a prior).
+    inv_diag: Vec<T>,
+    /// Partner couplings sorted by `node`, both directions listed.
+    partners: Vec<Partner<T>>,
+    /// Entries `0..n_red_partners` of `partners` have a red `node`.
+    n_red_partners: usize,
+}
+
+impl<T: Real> Level<T> {
+    fn n(&self) -> usize {
+        self.nbr.len()
+    }
+
+    /// Recomputes `diag` and `inv_diag` from `shift`, the grid weights and the partners.
+    fn update_diag(&mut self) {
+        let (weight, shift) = (&self.weight, &self.shift);
+        chunked(&mut self.diag, |range, out| {
+            for ((d, w), &s) in out.iter_mut().zip(&weight[range.clone()]).zip(&shift[range]) {
+                *d = s + w[0] + w[1] + w[2] + w[3];
+            }
+            0.0
+        });
+        for p in &self.partners {
+            self.diag[p.node as usize] += p.weight;
+        }
+        let diag = &self.diag;
+        chunked(&mut self.inv_diag, |range, out| {
+            for (inv, &d) in out.iter_mut().zip(&diag[range]) {
+                *inv = if d > T::ZERO { T::ONE / d } else { T::ZERO };
+            }
+            0.0
+        });
+    }
+
+    /// The block of `x` that the neighbours of `colour`'s nodes index.
+    fn other_block<'a>(&self, x: &'a [T], colour: usize) -> &'a [T] {
+        let block = if colour == 0 { &x[self.n_red..] } else { &x[..self.n_red] };
+        if block.is_empty() { T::empty_block() } else { block }
+    }
+
+    fn colour_range(&self, colour: usize) -> Range<usize> {
+        if colour == 0 { 0..self.n_red } else { self.n_red..self.n() }
+    }
+
+    /// `Σ_s w_s · other[nbr_s]` of node `i`.
+    #[inline(always)]
+    fn neighbour_sum(&self, i: usize, other: &[T]) -> T {
+        let nb = &self.nbr[i];
+        let w = &self.weight[i];
+        (w[0] * other[nb[0] as usize] + w[1] * other[nb[1] as usize])
+            + (w[2] * other[nb[2] as usize] + w[3] * other[nb[3] as usize])
+    }
+
+    /// `y = A x` and returns `x·y`.
+    fn apply_dot(&self, x: &[T], y: &mut [T]) -> f64 {
+        let mut dot = 0.0;
+        let (y_red, y_black) = y.split_at_mut(self.n_red);
+        for (colour, y_block) in [(0, y_red), (1, y_black)] {
+            let base = self.colour_range(colour).start;
+            let other = self.other_block(x, colour);
+            dot += chunked(y_block, |range, out| {
+                let mut d = 0.0;
+                for (o, k) in out.iter_mut().zip(range) {
+                    let i = base + k;
+                    let v = self.diag[i] * x[i] - self.neighbour_sum(i, other);
+                    *o = v;
+                    d += (x[i] * v).to_f64();
+                }
+                d
+            });
+        }
+        for p in &self.partners {
+            let c = p.weight * x[p.other as usize];
+            y[p.node as usize] -= c;
+            dot -= (x[p.node as usize] * c).to_f64();
+        }
+        dot
+    }
+
+    /// `r = b − A x`.
+    fn residual(&self, b: &[T], x: &[T], r: &mut [T]) {
+        let (r_red, r_black) = r.split_at_mut(self.n_red);
+        for (colour, r_block) in [(0, r_red), (1, r_black)] {
+            let base = self.colour_range(colour).start;
+            let other = self.other_block(x, colour);
+            chunked(r_block, |range, out| {
+                for (o, k) in out.iter_mut().zip(range) {
+                    let i = base + k;
+                    *o = b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+                }
+                0.0
+            });
+        }
+        for p in &self.partners {
+            let v = p.weight * x[p.other as usize];
+            r[p.node as usize] += v;
+        }
+    }
+
+    /// One Gauss-Seidel half-sweep over the nodes of `colour` (their neighbours all have the
+    /// other colour, so the order inside the sweep does not matter).
+    fn gauss_seidel_half(&self, colour: usize, b: &[T], x: &mut [T]) {
+        let range = self.colour_range(colour);
+        let (x_red, x_black) = x.split_at_mut(self.n_red);
+        let (own, other): (&mut [T], &[T]) = if colour == 0 { (x_red, x_black) } else { (x_black, x_red) };
+        let other = if other.is_empty() { T::empty_block() } else { other };
+        let base = range.start;
+        chunked(own, |range, out| {
+            for (o, k) in out.iter_mut().zip(range) {
+                let i = base + k;
+                *o = (b[i] + self.neighbour_sum(i, other)) * self.inv_diag[i];
+            }
+            0.0
+        });
+        let partners = if colour == 0 {
+            &self.partners[..self.n_red_partners]
+        } else {
+            &self.partners[self.n_red_partners..]
+        };
+        for p in partners {
+            let (i, j) = (p.node as usize, p.other as usize);
+            let v = p.weight * x[j] * self.inv_diag[i];
+            x[i] += v;
+        }
+    }
+
+    /// `sweeps` forward red-black sweeps from `x = 0` (whatever `x` holds is overwritten: a
+    /// half-sweep never reads its own colour, and the first one sees a zero black block, so it
+    /// is just `x_red = b_red / d`).
+    fn presmooth_from_zero(&self, b: &[T], x: &mut [T], sweeps: usize) {
+        let (x_red, _) = x.split_at_mut(self.n_red);
+        let (b_red, inv_red) = (&b[..self.n_red], &self.inv_diag[..self.n_red]);
+        chunked(x_red, |range, out| {
+            for ((o, &b), &d) in out.iter_mut().zip(&b_red[range.clone()]).zip(&inv_red[range]) {
+                *o = b * d;
+            }
+            0.0
+        });
+        self.gauss_seidel_half(1, b, x);
+        for _ in 1..sweeps {
+            self.gauss_seidel_half(0, b, x);
+            self.gauss_seidel_half(1, b, x);
+        }
+    }
+
+    /// The adjoint of the forward sweeps: black then red, `sweeps` times.
+    fn postsmooth(&self, b: &[T], x: &mut [T], sweeps: usize) {
+        for _ in 0..sweeps {
+            self.gauss_seidel_half(1, b, x);
+            self.gauss_seidel_half(0, b, x);
+        }
+    }
+
+    /// `r = b − A x` right after a forward sweep: the black half-sweep has just zeroed the
+    /// black residual (up to rounding), so only the red rows are computed.
+    fn residual_after_presmooth(&self, b: &[T], x: &[T], r: &mut [T]) {
+        let (r_red, r_black) = r.split_at_mut(self.n_red);
+        r_black.fill(T::ZERO);
+        let other = self.other_block(x, 0);
+        chunked(r_red, |range, out| {
+            for (o, i) in out.iter_mut().zip(range) {
+                *o = b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+            }
+            0.0
+        });
+        for p in &self.partners[..self.n_red_partners] {
+            let v = p.weight * x[p.other as usize];
+            r[p.node as usize] += v;
+        }
+    }
+
+    /// The node pairs `(i, j, w)` with `i < j` of the off-diagonal part, global numbering.
+    fn edges(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
+        let grid = (0..self.n()).flat_map(move |i| {
+            let other_base = if i < self.n_red { self.n_red } else { 0 };
+            (0..N_GRID).map(move |s| (i, other_base + self.nbr[i][s] as usize, self.weight[i][s].to_f64()))
+        });
+        let partners = self.partners.iter().map(|p| (p.node as usize, p.other as usize, p.weight.to_f64()));
+        grid.chain(partners).filter(|&(i, j, w)| w != 0.0 && i < j)
+    }
+}
+
+/// The red-black numbering of `coords`: `order[k]` is the original index of solver node `k`,
+/// and the number of red nodes.
+fn red_black_order(coords: &[NodeCoord]) -> (Vec<u32>, usize) {
+    let mut order: Vec<u32> = (0..coords.len() as u32).filter(|&i| coords[i as usize].colour() == 0).collect();
+    let n_red = order.len();
+    order.extend((0..coords.len() as u32).filter(|&i| coords[i as usize].colour() == 1));
+    (order, n_red)
+}
+
+/// An empty level (all weights 0) over `coords` (already in red-black order, `n_red` red) with
+/// the grid neighbours found through their coordinates and partner slots where `has_partner`.
+fn level_structure<T: Real>(coords: &[NodeCoord], n_red: usize, has_partner: &[bool]) -> Level<T> {
+    let n = coords.len();
+    let n_layers = coords.iter().map(|c| c.layer as usize + 1).max().unwrap_or(1);
+    let rows = coords.iter().map(|c| c.row as usize + 1).max().unwrap_or(1);
+    let cols = coords.iter().map(|c| c.col as usize + 1).max().unwrap_or(1);
+    const NONE: u32 = u32::MAX;
+    let cell = |l: usize, r: usize, c: usize| (l * rows + r) * cols + c;
+    let mut index = vec![NONE; n_layers * rows * cols];
+    for (k, c) in coords.iter().enumerate() {
+        index[cell(c.layer as usize, c.row as usize, c.col as usize)] = k as u32;
+    }
+    let at = |l: usize, r: isize, c: isize| -> Option<usize> {
+        if r < 0 || c < 0 || r as usize >= rows || c as usize >= cols || l >= n_layers {
+            return None;
+        }
+        let v = index[cell(l, r as usize, c as usize)];
+        (v != NONE).then_some(v as usize)
+    };
+    let mut nbr = Vec::with_capacity(n);
+    let mut partners = Vec::new();
+    for (k, c) in coords.iter().enumerate() {
+        let other_base = if k < n_red { n_red } else { 0 };
+        let (l, r, col) = (c.layer as usize, c.row as isize, c.col as isize);
+        let mut s = [0u32; N_GRID];
+        for (slot, (dr, dc)) in [(-1, 0), (1, 0), (0, -1), (0, 1)].into_iter().enumerate() {
+            if let Some(j) = at(l, r + dr, col + dc) {
+                s[slot] = (j - other_base) as u32;
+            }
+        }
+        nbr.push(s);
+        if has_partner[k]
+            && n_layers == 2
+            && let Some(j) = at(1 - l, r, col)
+        {
+            partners.push(Partner { node: k as u32, other: j as u32, weight: T::ZERO });
+        }
+    }
+    let n_red_partners = partners.iter().filter(|p| (p.node as usize) < n_red).count();
+    Level {
+        n_red,
+        nbr,
+        weight: vec![[T::ZERO; N_GRID]; n],
+        shift: vec![T::ZERO; n],
+        diag: vec![T::ZERO; n],
+        inv_diag: vec![T::ZERO; n],
+        partners,
+        n_red_partners,
+    }
+}
+
+/// Dense LDLᵀ of the coarsest operator; pivots that vanish (the constant null space of each
+/// connected component without a prior) are dropped, which gives a consistent pseudo-solve.
+#[derive(Debug, Clone, Default)]
+struct DenseFactor {
+    n: usize,
+    l: Vec<f64>,
+    d_inv: Vec<f64>,
+}
+
+impl DenseFactor {
+    fn factor<T: Real>(op: &Level<T>) -> Self {
+        let n = op.n();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            a[i * n + i] = op.diag[i].to_f64();
+        }
+        for (i, j, w) in op.edges() {
+            a[i * n + j] -= w;
+            a[j * n + i] -= w;
+        }
+        let scale = op.diag.iter().fold(0.0f64, |m, &d| m.max(d.to_f64().abs())).max(f64::MIN_POSITIVE);
+        let pivot_floor = 1e-10 * scale;
+        // Column-oriented LDLᵀ: `l` holds L row-major (unit diagonal implicit).
+        let mut l = vec![0.0; n * n];
+        let mut d = vec![0.0; n];
+        let mut d_inv = vec![0.0; n];
+        let mut ld = vec![0.0; n];
+        for j in 0..n {
+            let row_j = &l[j * n..j * n + j];
+            for k in 0..j {
+                ld[k] = row_j[k] * d[k];
+            }
+            let dj = a[j * n + j] - (0..j).map(|k| row_j[k] * ld[k]).sum::<f64>();
+            d[j] = dj;
+            let keep = dj > pivot_floor;
+            d_inv[j] = if keep { 1.0 / dj } else { 0.0 };
+            if !keep {
+                continue;
+            }
+            for i in j + 1..n {
+                let row_i = &l[i * n..i * n + j];
+                let v = a[i * n + j] - row_i.iter().zip(&ld[..j]).map(|(x, y)| x * y).sum::<f64>();
+                l[i * n + j] = v / dj;
+            }
+        }
+        DenseFactor { n, l, d_inv }
+    }
+
+    fn solve<T: Real>(&self, b: &[T], x: &mut [T]) {
+        let n = self.n;
+        let mut v: Vec<f64> = b[..n].iter().map(|b| b.to_f64()).collect();
+        self.solve_f64(&mut v);
+        for (x, v) in x.iter_mut().zip(v) {
+            *x = T::from_f64(v);
+        }
+    }
+
+    fn solve_f64(&self, x: &mut [f64]) {
+        let n = self.n;
+        for i in 0..n {
+            let row = &self.l[i * n..i * n + i];
+            x[i] -= row.iter().zip(&x[..i]).map(|(l, x)| l * x).sum::<f64>();
+        }
+        for i in 0..n {
+            x[i] *= self.d_inv[i];
+        }
+        for i in (0..n).rev() {
+            let xi = x[i];
+            let row = &self.l[i * n..i * n + i];
+            for (xk, l) in x[..i].iter_mut().zip(row) {
+                *xk -= l * xi;
+            }
+        }
+    }
+}
+
+/// One coarse level: its operator and how it is tied to the next finer level.
+#[derive(Debug, Clone)]
+struct CoarseLevel {
+    op: Level<f32>,
+    /// Fine node → its aggregate here.
+    parent_of_fine: Vec<u32>,
+    /// The (up to four) fine nodes of each aggregate, `u32::MAX` where fewer.
+    children: Vec<[u32; 4]>,
+    /// For each fine partner entry: the index of the coarse partner entry it adds to.
+    partner_of_fine_partner: Vec<u32>,
+}
+
+const NO_CHILD: u32 = u32::MAX;
+
+/// Groups the nodes of a level by (layer, row/2, col/2) into the next coarser level.
+fn coarsen(fine: &Level<f32>, coords: &[NodeCoord]) -> (CoarseLevel, Vec<NodeCoord>) {
+    // Aggregates in raster order, then red-black reordered.
+    let mut keys: Vec<(NodeCoord, u32)> = coords
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (NodeCoord { layer: c.layer, row: c.row / 2, col: c.col / 2 }, i as u32))
+        .collect();
+    keys.sort_unstable_by_key(|(c, _)| (c.layer, c.row, c.col));
+    let mut raster: Vec<NodeCoord> = Vec::new();
+    let mut raster_children: Vec<[u32; 4]> = Vec::new();
+    for (c, i) in keys {
+        if raster.last() != Some(&c) {
+            raster.push(c);
+            raster_children.push([NO_CHILD; 4]);
+        }
+        let slot = raster_children.last_mut().unwrap();
+        let free = slot.iter().position(|&v| v == NO_CHILD).expect("a 2x2 aggregate has at most four nodes");
+        slot[free] = i;
+    }
+    let (order, n_red) = red_black_order(&raster);
+    let coarse_coords: Vec<NodeCoord> = order.iter().map(|&k| raster[k as usize]).collect();
+    let children: Vec<[u32; 4]> = order.iter().map(|&k| raster_children[k as usize]).collect();
+    let mut parent_of_fine = vec![0u32; coords.len()];
+    for (ci, ch) in children.iter().enumerate() {
+        for &f in ch.iter().filter(|&&f| f != NO_CHILD) {
+            parent_of_fine[f as usize] = ci as u32;
+        }
+    }
+    let mut has_partner = vec![false; coarse_coords.len()];
+    for p in &fine.partners {
+        has_partner[parent_of_fine[p.node as usize] as usize] = true;
+    }
+    let op = level_structure(&coarse_coords, n_red, &has_partner);
+    let mut entry_of_node = vec![u32::MAX; coarse_coords.len()];
+    for (e, p) in op.partners.iter().enumerate() {
+        entry_of_node[p.node as usize] = e as u32;
+    }
+    let partner_of_fine_partner =
+        fine.partners.iter().map(|p| entry_of_node[parent_of_fine[p.node as usize] as usize]).collect();
+    (CoarseLevel { op, parent_of_fine, children, partner_of_fine_partner }, coarse_coords)
+}
+
+/// A multigrid hierarchy over a fixed pixel-graph structure. The aggregation is built once;
+/// [`Multigrid::update`] recomputes the coarse weights after the IRLS weights change, which
+/// costs about one fine matrix-vector product.
 #[derive(Debug, Clone)]
 pub(crate) struct Multigrid {
+    /// The fine operator in f32 (same numbering as the CG's).
+    fine: Level<f32>,
     levels: Vec<CoarseLevel>,
     coarsest: DenseFactor,
     /// Scratch per level (index 0 = finest): right-hand side, solution, residual.
-    scratch: Vec<[Vec<f64>; 3]>,
+    scratch: Vec<[Vec<f32>; 3]>,
     pub smoothing_sweeps: usize,
 }
 
-/// Coarsening stops at or below this many nodes; the rest is solved densely.
-const COARSEST_MAX_NODES: usize = 300;
+/// Coarsening stops at or below this many nodes; the rest is solved densely (the dense
+/// factorisation is redone every IRLS iteration, so this stays small).
+const COARSEST_MAX_NODES: usize = 160;
 const MAX_LEVELS: usize = 24;
 
 impl Multigrid {
-    pub fn new(fine: &Laplacian, coords: &[NodeCoord]) -> Self {
+    fn new(fine64: &Level<f64>, coords: &[NodeCoord]) -> Self {
+        let fine = Level::<f32> {
+            n_red: fine64.n_red,
+            nbr: fine64.nbr.clone(),
+            weight: vec![[0.0; N_GRID]; fine64.n()],
+            shift: vec![0.0; fine64.n()],
+            diag: vec![0.0; fine64.n()],
+            inv_diag: vec![0.0; fine64.n()],
+            partners: fine64.partners.iter().map(|p| Partner { node: p.node, other: p.other, weight: 0.0 }).collect(),
+            n_red_partners: fine64.n_red_partners,
+        };
         let mut levels: Vec<CoarseLevel> = Vec::new();
         let mut coords = coords.to_vec();
-        let mut nbr_fine = fine.nbr.clone();
-        while nbr_fine.len() > COARSEST_MAX_NODES && levels.len() < MAX_LEVELS {
-            let (parent, coarse_coords, coarse_nbr) = aggregate(&nbr_fine, &coords);
-            let n_coarse = coarse_coords.len();
-            levels.push(CoarseLevel {
-                op: Laplacian {
-                    nbr: coarse_nbr.clone(),
-                    weight: vec![[0.0; N_SLOTS]; n_coarse],
-                    shift: vec![0.0; n_coarse],
-                    diag: vec![0.0; n_coarse],
-                },
-                parent_of_fine: parent,
-            });
+        while coords.len() > COARSEST_MAX_NODES && levels.len() < MAX_LEVELS {
+            let finer = levels.last().map_or(&fine, |l| &l.op);
+            let (level, coarse_coords) = coarsen(finer, &coords);
+            if coarse_coords.len() == coords.len() {
+                break;
+            }
+            levels.push(level);
             coords = coarse_coords;
-            nbr_fine = coarse_nbr;
         }
-        let mut scratch = vec![[vec![0.0; fine.n()], vec![0.0; fine.n()], vec![0.0; fine.n()]]];
+        let n = fine.n();
+        let mut scratch = vec![[vec![0.0; n], vec![0.0; n], vec![0.0; n]]];
         for l in &levels {
             let n = l.op.n();
             scratch.push([vec![0.0; n], vec![0.0; n], vec![0.0; n]]);
         }
-        let mut mg = Multigrid { levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 };
-        mg.update(fine);
+        let mut mg = Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 };
+        mg.update(fine64);
         mg
     }
 
-    /// Recomputes every coarse operator from the fine one (Galerkin `PᵀAP`).
-    pub fn update(&mut self, fine: &Laplacian) {
+    /// Copies the fine operator in and recomputes every coarse one (Galerkin `PᵀAP`).
+    fn update(&mut self, fine64: &Level<f64>) {
+        let fine = &mut self.fine;
+        fine.weight.par_iter_mut().zip(&fine64.weight).with_min_len(CHUNK).for_each(|(w, w64)| {
+            *w = w64.map(|v| v as f32);
+        });
+        for (s, &s64) in fine.shift.iter_mut().zip(&fine64.shift) {
+            *s = s64 as f32;
+        }
+        for (p, p64) in fine.partners.iter_mut().zip(&fine64.partners) {
+            p.weight = p64.weight as f32;
+        }
+        fine.update_diag();
         for li in 0..self.levels.len() {
             let (finer_levels, rest) = self.levels.split_at_mut(li);
-            let finer: &Laplacian = if li == 0 { fine } else { &finer_levels[li - 1].op };
+            let finer: &Level<f32> = if li == 0 { &self.fine } else { &finer_levels[li - 1].op };
             let level = &mut rest[0];
+            let parent = &level.parent_of_fine;
             let coarse = &mut level.op;
-            for w in coarse.weight.iter_mut() {
-                *w = [0.0; N_SLOTS];
+            let fine_other = |i: usize, s: usize| {
+                let base = if i < finer.n_red { finer.n_red } else { 0 };
+                base + finer.nbr[i][s] as usize
+            };
+            let children = &level.children;
+            let (shift, weight) = (&mut coarse.shift, &mut coarse.weight);
+            shift.par_iter_mut().zip(weight.par_iter_mut()).zip(children.par_iter()).enumerate().with_min_len(CHUNK).for_each(
+                |(ci, ((s, w), ch))| {
+                    *s = 0.0;
+                    *w = [0.0; N_GRID];
+                    for &f in ch.iter().filter(|&&f| f != NO_CHILD) {
+                        let f = f as usize;
+                        *s += finer.shift[f];
+                        for slot in 0..N_GRID {
+                            let fw = finer.weight[f][slot];
+                            if fw != 0.0 && parent[fine_other(f, slot)] as usize != ci {
+                                w[slot] += fw;
+                            }
+                        }
+                    }
+                },
+            );
+            for p in coarse.partners.iter_mut() {
+                p.weight = 0.0;
             }
-            coarse.shift.iter_mut().for_each(|s| *s = 0.0);
-            for i in 0..finer.n() {
-                let ci = level.parent_of_fine[i] as usize;
-                coarse.shift[ci] += finer.shift[i];
-                for s in 0..N_SLOTS {
-                    let w = finer.weight[i][s];
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let cj = level.parent_of_fine[finer.nbr[i][s] as usize] as usize;
-                    if cj != ci {
-                        coarse.weight[ci][s] += w;
-                    }
-                }
+            for (p, &e) in finer.partners.iter().zip(&level.partner_of_fine_partner) {
+                coarse.partners[e as usize].weight += p.weight;
             }
             coarse.update_diag();
         }
-        let coarsest = self.levels.last().map_or(fine, |l| &l.op);
+        let coarsest = self.levels.last().map_or(&self.fine, |l| &l.op);
         self.coarsest = DenseFactor::factor(coarsest);
     }
 
-    /// `z = M⁻¹ r` with one symmetric V-cycle (forward Gauss-Seidel down, backward up).
-    pub fn apply(&mut self, fine: &Laplacian, r: &[f64], z: &mut [f64]) {
-        self.scratch[0][0].copy_from_slice(r);
-        self.cycle(fine, 0);
-        z.copy_from_slice(&self.scratch[0][1]);
-    }
-
-    fn cycle(&mut self, fine: &Laplacian, li: usize) {
+    /// `z = M⁻¹ r` with one symmetric V-cycle (red-black Gauss-Seidel down, its adjoint up).
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) {
+        chunked(&mut self.scratch[0][0], |range, out| {
+            for (o, &v) in out.iter_mut().zip(&r[range]) {
+                *o = v as f32;
+            }
+            0.0
+        });
         let n_levels = self.levels.len();
-        let op: &Laplacian = if li == 0 { fine } else { &self.levels[li - 1].op };
-        let [b, x, r] = &mut self.scratch[li];
-        if li == n_levels {
-            self.coarsest.solve(b, x);
-            return;
-        }
-        x.iter_mut().for_each(|v| *v = 0.0);
-        for _ in 0..self.smoothing_sweeps {
-            op.gauss_seidel_forward(b, x);
-        }
-        op.residual(b, x, r);
-        let parent = &self.levels[li].parent_of_fine;
-        {
+        // Down: smooth, restrict the residual.
+        for li in 0..n_levels {
+            let op: &Level<f32> = if li == 0 { &self.fine } else { &self.levels[li - 1].op };
             let (lo, hi) = self.scratch.split_at_mut(li + 1);
-            let r = &lo[li][2];
+            let [b, x, res] = &mut lo[li];
+            op.presmooth_from_zero(b, x, self.smoothing_sweeps);
+            op.residual_after_presmooth(b, x, res);
             let bc = &mut hi[0][0];
-            bc.iter_mut().for_each(|v| *v = 0.0);
-            for (i, &p) in parent.iter().enumerate() {
-                bc[p as usize] += r[i];
-            }
-        }
-        self.cycle(fine, li + 1);
-        let op: &Laplacian = if li == 0 { fine } else { &self.levels[li - 1].op };
-        let (lo, hi) = self.scratch.split_at_mut(li + 1);
-        let xc = &hi[0][1];
-        let [b, x, _] = &mut lo[li];
-        for (i, &p) in self.levels[li].parent_of_fine.iter().enumerate() {
-            x[i] += xc[p as usize];
-        }
-        for _ in 0..self.smoothing_sweeps {
-            op.gauss_seidel_backward(b, x);
-        }
-    }
-}
-
-/// Groups nodes by (layer, row/2, col/2); returns parent map, coarse coords (raster order per
-/// layer) and the coarse neighbour slots.
-fn aggregate(nbr: &[[u32; N_SLOTS]], coords: &[NodeCoord]) -> (Vec<u32>, Vec<NodeCoord>, Vec<[u32; N_SLOTS]>) {
-    let _ = nbr;
-    let n_layers = coords.iter().map(|c| c.layer as usize + 1).max().unwrap_or(1);
-    let rows = coords.iter().map(|c| c.row / 2 + 1).max().unwrap_or(1) as usize;
-    let cols = coords.iter().map(|c| c.col / 2 + 1).max().unwrap_or(1) as usize;
-    const NONE: u32 = u32::MAX;
-    let cell = |l: usize, r: usize, c: usize| (l * rows + r) * cols + c;
-    let mut index = vec![NONE; n_layers * rows * cols];
-    for c in coords {
-        index[cell(c.layer as usize, c.row as usize / 2, c.col as usize / 2)] = 0;
-    }
-    let mut coarse_coords = Vec::new();
-    for l in 0..n_layers {
-        for r in 0..rows {
-            for c in 0..cols {
-                let k = cell(l, r, c);
-                if index[k] != NONE {
-                    index[k] = coarse_coords.len() as u32;
-                    coarse_coords.push(NodeCoord { layer: l as u8, row: r as u32, col: c as u32 });
+            let children = &self.levels[li].children;
+            let res: &[f32] = res;
+            chunked(bc, |range, out| {
+                for (o, ch) in out.iter_mut().zip(&children[range]) {
+                    let mut s = 0.0;
+                    for &f in ch.iter().filter(|&&f| f != NO_CHILD) {
+                        s += res[f as usize];
+                    }
+                    *o = s;
                 }
-            }
+                0.0
+            });
         }
-    }
-    let parent: Vec<u32> =
-        coords.iter().map(|c| index[cell(c.layer as usize, c.row as usize / 2, c.col as usize / 2)]).collect();
-    let coarse_nbr = coarse_coords
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let (l, r, col) = (c.layer as usize, c.row as usize, c.col as usize);
-            let at = |l: usize, r: isize, c: isize| -> u32 {
-                if r < 0 || c < 0 || r as usize >= rows || c as usize >= cols || l >= n_layers {
-                    return i as u32;
+        {
+            let [b, x, _] = &mut self.scratch[n_levels];
+            self.coarsest.solve(b, x);
+        }
+        // Up: prolong the correction, smooth with the adjoint sweep.
+        for li in (0..n_levels).rev() {
+            let op: &Level<f32> = if li == 0 { &self.fine } else { &self.levels[li - 1].op };
+            let (lo, hi) = self.scratch.split_at_mut(li + 1);
+            let xc: &[f32] = &hi[0][1];
+            let [b, x, _] = &mut lo[li];
+            let parent = &self.levels[li].parent_of_fine;
+            chunked(x, |range, out| {
+                for (o, &p) in out.iter_mut().zip(&parent[range]) {
+                    *o += xc[p as usize];
                 }
-                let v = index[cell(l, r as usize, c as usize)];
-                if v == NONE { i as u32 } else { v }
-            };
-            let mut s = [i as u32; N_SLOTS];
-            s[SLOT_UP] = at(l, r as isize - 1, col as isize);
-            s[SLOT_DOWN] = at(l, r as isize + 1, col as isize);
-            s[SLOT_LEFT] = at(l, r as isize, col as isize - 1);
-            s[SLOT_RIGHT] = at(l, r as isize, col as isize + 1);
-            s[SLOT_PARTNER] = if n_layers == 2 { at(1 - l, r as isize, col as isize) } else { i as u32 };
-            s
-        })
-        .collect();
-    (parent, coarse_coords, coarse_nbr)
+                0.0
+            });
+            op.postsmooth(b, x, self.smoothing_sweeps);
+        }
+        let x0 = &self.scratch[0][1];
+        chunked(z, |range, out| {
+            for (o, &v) in out.iter_mut().zip(&x0[range]) {
+                *o = v as f64;
+            }
+            0.0
+        });
+    }
 }
 
 /// Which preconditioner the CG uses.
@@ -357,7 +709,7 @@ fn aggregate(nbr: &[[u32; N_SLOTS]], coords: &[NodeCoord]) -> (Vec<u32>, Vec<Nod
 pub enum Preconditioner {
     /// `diag(1 / max(diag(A), 1e-5))`, as the official BiNI and ECON's d-BiNI.
     Jacobi,
-    /// One symmetric V-cycle of 2×2-aggregation multigrid with Gauss-Seidel smoothing.
+    /// One symmetric V-cycle of 2×2-aggregation multigrid with red-black Gauss-Seidel smoothing.
     Multigrid,
 }
 
@@ -367,10 +719,21 @@ pub(crate) struct CgReport {
     pub iterations: usize,
 }
 
-/// Reusable CG state: vectors and the preconditioner hierarchy.
+/// Reusable CG state: the operator in red-black numbering, vectors, the preconditioner.
 pub(crate) struct CgSolver {
     preconditioner: Preconditioner,
+    /// `order[k]` = assembly index of solver node `k`.
+    order: Vec<u32>,
+    /// Assembly index → solver index (the inverse of `order`).
+    position: Vec<u32>,
+    /// Assembly partner slot → solver partner entry, for copying the weights in.
+    partner_entry: Vec<(u32, u32)>,
+    fine: Level<f64>,
+    /// `1 / max(diag, 1e-5)`: the reference's Jacobi preconditioner.
+    jacobi_inv: Vec<f64>,
     multigrid: Option<Multigrid>,
+    b: Vec<f64>,
+    x: Vec<f64>,
     r: Vec<f64>,
     z: Vec<f64>,
     p: Vec<f64>,
@@ -380,73 +743,285 @@ pub(crate) struct CgSolver {
 impl CgSolver {
     pub fn new(op: &Laplacian, coords: &[NodeCoord], preconditioner: Preconditioner) -> Self {
         let n = op.n();
-        let multigrid = match preconditioner {
-            Preconditioner::Multigrid => Some(Multigrid::new(op, coords)),
-            Preconditioner::Jacobi => None,
+        let (order, n_red) = red_black_order(coords);
+        let mut position = vec![0u32; n];
+        for (k, &i) in order.iter().enumerate() {
+            position[i as usize] = k as u32;
+        }
+        let solver_coords: Vec<NodeCoord> = order.iter().map(|&i| coords[i as usize]).collect();
+        let has_partner: Vec<bool> = order
+            .iter()
+            .map(|&i| op.nbr[i as usize][SLOT_PARTNER] as usize != i as usize)
+            .collect();
+        let fine = level_structure(&solver_coords, n_red, &has_partner);
+        let partner_entry =
+            fine.partners.iter().enumerate().map(|(e, p)| (order[p.node as usize], e as u32)).collect();
+        let mut solver = CgSolver {
+            preconditioner,
+            order,
+            position,
+            partner_entry,
+            fine,
+            jacobi_inv: vec![0.0; n],
+            multigrid: None,
+            b: vec![0.0; n],
+            x: vec![0.0; n],
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            p: vec![0.0; n],
+            q: vec![0.0; n],
         };
-        CgSolver { preconditioner, multigrid, r: vec![0.0; n], z: vec![0.0; n], p: vec![0.0; n], q: vec![0.0; n] }
+        solver.copy_weights(op);
+        if preconditioner == Preconditioner::Multigrid {
+            solver.multigrid = Some(Multigrid::new(&solver.fine, &solver_coords));
+        }
+        solver
+    }
+
+    /// Copies the assembly operator's weights into the solver's numbering.
+    fn copy_weights(&mut self, op: &Laplacian) {
+        let fine = &mut self.fine;
+        let order = &self.order;
+        chunked2(&mut fine.weight, &mut fine.shift, |range, w_out, s_out| {
+            for ((w, s), &i) in w_out.iter_mut().zip(s_out.iter_mut()).zip(&order[range]) {
+                let a = &op.weight[i as usize];
+                *w = [a[SLOT_UP], a[SLOT_DOWN], a[SLOT_LEFT], a[SLOT_RIGHT]];
+                *s = op.shift[i as usize];
+            }
+            0.0
+        });
+        for &(i, e) in &self.partner_entry {
+            fine.partners[e as usize].weight = op.weight[i as usize][SLOT_PARTNER];
+        }
+        fine.update_diag();
+        let diag = &fine.diag;
+        chunked(&mut self.jacobi_inv, |range, out| {
+            for (j, &d) in out.iter_mut().zip(&diag[range]) {
+                *j = 1.0 / d.max(1e-5);
+            }
+            0.0
+        });
     }
 
     /// Call after the operator's weights changed.
     pub fn update(&mut self, op: &Laplacian) {
+        self.copy_weights(op);
         if let Some(mg) = &mut self.multigrid {
-            mg.update(op);
+            mg.update(&self.fine);
         }
     }
 
-    fn precondition(&mut self, op: &Laplacian) {
+    /// `z = M⁻¹ r`; returns `r·z`.
+    fn precondition(&mut self) -> f64 {
         match self.preconditioner {
             Preconditioner::Jacobi => {
-                for ((z, r), d) in self.z.iter_mut().zip(&self.r).zip(&op.diag) {
-                    *z = r / d.max(1e-5);
-                }
+                let (r, jacobi_inv) = (&self.r, &self.jacobi_inv);
+                chunked(&mut self.z, |range, out| {
+                    let mut rz = 0.0;
+                    for (o, k) in out.iter_mut().zip(range) {
+                        *o = r[k] * jacobi_inv[k];
+                        rz += r[k] * *o;
+                    }
+                    rz
+                })
             }
             Preconditioner::Multigrid => {
                 let mg = self.multigrid.as_mut().expect("multigrid built for this preconditioner");
-                mg.apply(op, &self.r, &mut self.z);
+                mg.apply(&self.r, &mut self.z);
+                let (r, z) = (&self.r, &self.z);
+                chunked_sum(r.len(), |range| r[range.clone()].iter().zip(&z[range]).map(|(a, b)| a * b).sum())
             }
         }
     }
 
-    /// Solves `op x = b` from the warm start in `x`, stopping after the first step with
-    /// `‖b − op x‖ ≤ rel_tol·‖b‖` (the reference's test, done after each step) or `max_iter`.
-    pub fn solve(&mut self, op: &Laplacian, b: &[f64], x: &mut [f64], rel_tol: f64, max_iter: usize) -> CgReport {
-        let b_norm_sq = dot(b, b);
+    /// Solves `A x = b` (assembly numbering, the operator of the last [`CgSolver::update`])
+    /// from the warm start in `x`, stopping after the first step with `‖b − A x‖ ≤
+    /// rel_tol·‖b‖` (the reference's test, done after each step) or `max_iter`.
+    pub fn solve(&mut self, b: &[f64], x: &mut [f64], rel_tol: f64, max_iter: usize) -> CgReport {
+        let order = &self.order;
+        chunked2(&mut self.b, &mut self.x, |range, b_out, x_out| {
+            for ((bo, xo), &i) in b_out.iter_mut().zip(x_out.iter_mut()).zip(&order[range]) {
+                *bo = b[i as usize];
+                *xo = x[i as usize];
+            }
+            0.0
+        });
+        let report = self.solve_in_place(rel_tol, max_iter);
+        let (position, x_solver) = (&self.position, &self.x);
+        chunked(x, |range, out| {
+            for (o, &k) in out.iter_mut().zip(&position[range]) {
+                *o = x_solver[k as usize];
+            }
+            0.0
+        });
+        report
+    }
+
+    fn solve_in_place(&mut self, rel_tol: f64, max_iter: usize) -> CgReport {
+        let b_norm_sq = chunked_sum(self.b.len(), |range| self.b[range].iter().map(|v| v * v).sum());
         let tol_sq = rel_tol * rel_tol * b_norm_sq;
-        op.residual(b, x, &mut self.r);
-        self.precondition(op);
+        self.fine.residual(&self.b, &self.x, &mut self.r);
+        let mut rz = self.precondition();
         self.p.copy_from_slice(&self.z);
-        let mut rz = dot(&self.r, &self.z);
         let mut iterations = 0;
         while iterations < max_iter {
-            op.apply(&self.p, &mut self.q);
-            let pq = dot(&self.p, &self.q);
+            let pq = self.fine.apply_dot(&self.p, &mut self.q);
             if !(pq > 0.0) {
                 break;
             }
             let alpha = rz / pq;
-            let mut r_norm_sq = 0.0;
-            for i in 0..x.len() {
-                x[i] += alpha * self.p[i];
-                self.r[i] -= alpha * self.q[i];
-                r_norm_sq += self.r[i] * self.r[i];
-            }
+            let (p, q) = (&self.p, &self.q);
+            // x and r advance in one pass.
+            let r_norm_sq = chunked2(&mut self.x, &mut self.r, |range, x_out, r_out| {
+                let mut rr = 0.0;
+                for ((xo, ro), k) in x_out.iter_mut().zip(r_out.iter_mut()).zip(range) {
+                    *xo += alpha * p[k];
+                    *ro -= alpha * q[k];
+                    rr += *ro * *ro;
+                }
+                rr
+            });
             iterations += 1;
             if r_norm_sq <= tol_sq {
                 break;
             }
-            self.precondition(op);
-            let rz_new = dot(&self.r, &self.z);
+            let rz_new = self.precondition();
             let beta = rz_new / rz;
             rz = rz_new;
-            for (p, z) in self.p.iter_mut().zip(&self.z) {
-                *p = z + beta * *p;
-            }
+            let z = &self.z;
+            chunked(&mut self.p, |range, out| {
+                for (o, k) in out.iter_mut().zip(range) {
+                    *o = z[k] + beta * *o;
+                }
+                0.0
+            });
         }
         CgReport { iterations }
     }
 }
 
-pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A two-layer test operator on an irregular mask with random weights, partners on some
+    /// nodes, and a prior shift on a few.
+    fn test_operator(rows: u32, cols: u32) -> (Laplacian, Vec<NodeCoord>) {
+        let mut state = 0x9e3779b97f4a7c15u64;
+        let mut rand = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let inside = |r: u32, c: u32| (r * 7 + c * 3) % 11 != 0;
+        let mut coords = Vec::new();
+        for layer in 0..2u8 {
+            for r in 0..rows {
+                for c in 0..cols {
+                    if inside(r, c) {
+                        coords.push(NodeCoord { layer, row: r, col: c });
+                    }
+                }
+            }
+        }
+        let n = coords.len();
+        let find = |l: u8, r: i64, c: i64| coords.iter().position(|x| x.layer == l && x.row as i64 == r && x.col as i64 == c);
+        let mut op = Laplacian {
+            nbr: vec![[0; N_SLOTS]; n],
+            weight: vec![[0.0; N_SLOTS]; n],
+            shift: vec![0.0; n],
+        };
+        for (i, c) in coords.iter().enumerate() {
+            let (r, col) = (c.row as i64, c.col as i64);
+            for (slot, (dr, dc)) in [(-1, 0), (1, 0), (0, -1), (0, 1)].into_iter().enumerate() {
+                op.nbr[i][slot] = find(c.layer, r + dr, col + dc).map_or(i as u32, |j| j as u32);
+            }
+            op.nbr[i][SLOT_PARTNER] = if (c.row + c.col) % 5 == 0 {
+                find(1 - c.layer, r, col).map_or(i as u32, |j| j as u32)
+            } else {
+                i as u32
+            };
+        }
+        // Symmetric weights: set each edge once from the lower index.
+        for i in 0..n {
+            for slot in 0..N_SLOTS {
+                let j = op.nbr[i][slot] as usize;
+                if j > i {
+                    let w = 0.1 + rand();
+                    op.weight[i][slot] = w;
+                    let back = (0..N_SLOTS).find(|&s| op.nbr[j][s] as usize == i).unwrap();
+                    op.weight[j][back] = w;
+                }
+            }
+            if i % 17 == 0 {
+                op.shift[i] = 1e-3;
+            }
+        }
+        (op, coords)
+    }
+
+    #[test]
+    fn the_red_black_operator_equals_the_assembled_one() {
+        let (op, coords) = test_operator(37, 29);
+        let n = op.n();
+        let solver = CgSolver::new(&op, &coords, Preconditioner::Jacobi);
+        let x: Vec<f64> = (0..n).map(|i| ((i * 31 % 97) as f64 - 48.0) / 10.0).collect();
+        let mut y_ref = vec![0.0; n];
+        op.apply(&x, &mut y_ref);
+        let x_solver: Vec<f64> = solver.order.iter().map(|&i| x[i as usize]).collect();
+        let mut y = vec![0.0; n];
+        let dot = solver.fine.apply_dot(&x_solver, &mut y);
+        let mut dot_ref = 0.0;
+        for (k, &i) in solver.order.iter().enumerate() {
+            assert!((y[k] - y_ref[i as usize]).abs() < 1e-12, "node {i}: {} vs {}", y[k], y_ref[i as usize]);
+            dot_ref += x[i as usize] * y_ref[i as usize];
+        }
+        assert!((dot - dot_ref).abs() < 1e-9 * dot_ref.abs());
+    }
+
+    #[test]
+    fn both_preconditioners_solve_a_shifted_system_to_the_tolerance() {
+        let (op, coords) = test_operator(61, 53);
+        let n = op.n();
+        let x_true: Vec<f64> = (0..n).map(|i| ((i * 13 % 41) as f64).sin()).collect();
+        let mut b = vec![0.0; n];
+        op.apply(&x_true, &mut b);
+        let mut steps = Vec::new();
+        for pc in [Preconditioner::Jacobi, Preconditioner::Multigrid] {
+            let mut solver = CgSolver::new(&op, &coords, pc);
+            let mut x = vec![0.0; n];
+            let report = solver.solve(&b, &mut x, 1e-10, 5000);
+            let mut r = vec![0.0; n];
+            op.apply(&x, &mut r);
+            let res: f64 = r.iter().zip(&b).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+            let b_norm: f64 = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!(res <= 1e-10 * b_norm * 1.0001, "{pc:?}: residual {res:e} of {b_norm:e}");
+            steps.push(report.iterations);
+        }
+        // The V-cycle is a far stronger preconditioner than the diagonal.
+        assert!(steps[1] * 5 < steps[0], "CG steps jacobi {} multigrid {}", steps[0], steps[1]);
+    }
+
+    #[test]
+    fn the_v_cycle_is_symmetric() {
+        // CG needs a symmetric preconditioner: vᵀ M⁻¹ u = uᵀ M⁻¹ v.
+        let (op, coords) = test_operator(45, 40);
+        let n = op.n();
+        let mut solver = CgSolver::new(&op, &coords, Preconditioner::Multigrid);
+        let u: Vec<f64> = (0..n).map(|i| ((i * 7 % 23) as f64 - 11.0) / 5.0).collect();
+        let v: Vec<f64> = (0..n).map(|i| ((i * 5 % 19) as f64 - 9.0) / 3.0).collect();
+        let mut apply = |input: &[f64]| {
+            solver.r.copy_from_slice(input);
+            solver.precondition();
+            solver.z.clone()
+        };
+        let mu = apply(&u);
+        let mv = apply(&v);
+        let a: f64 = v.iter().zip(&mu).map(|(x, y)| x * y).sum();
+        let b: f64 = u.iter().zip(&mv).map(|(x, y)| x * y).sum();
+        // Exact in exact arithmetic; the hierarchy runs in f32, so equal to f32 rounding.
+        assert!((a - b).abs() <= 1e-5 * a.abs().max(b.abs()), "{a} vs {b}");
+        assert!(a.abs() > 1e-3, "the cycle must not be trivial: {a}");
+    }
 }

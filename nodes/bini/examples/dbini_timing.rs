@@ -40,7 +40,8 @@ fn main() {
         let fg = PixelGrid::new(w, h, &mask);
         let f = NormalField::from_world(&fg, &front, Projection::Orthographic).unwrap();
         let b = NormalField::from_world(&fg, &back, Projection::Orthographic).unwrap();
-        let settings = IrlsSettings { k: 4.0, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() };
+        let node = econ_bini::DbiniParams::default();
+    let settings = IrlsSettings { k: node.k, cg_tol: node.cg_tol, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() };
         let r = dbini(&fg, &f, &b, &prior_front, &prior_back, &DbiniWeights::default(), &settings, &mut |_, _, _| Ok(()))
             .unwrap();
         println!(

@@ -1,10 +1,13 @@
-//! The integration domain: mask pixels numbered in raster order, with their 4-neighbours.
+//! The integration domain: mask pixels numbered checkerboard-first (see [`PixelGrid`]), with their 4-neighbours.
 
 /// Marks a missing neighbour.
 pub const NO_PIXEL: u32 = u32::MAX;
 
-/// Mask pixels in raster order (row-major, row 0 at the top) and their neighbours inside
-/// the mask. `up` is the row above (row − 1), `down` the row below.
+/// Mask pixels and their neighbours inside the mask. `up` is the row above (row − 1), `down`
+/// the row below. Pixels are numbered checkerboard-first: all pixels with even `row + col` in
+/// raster order (row-major, row 0 at the top), then all odd ones. Every 4-neighbour of a pixel
+/// has the other parity, which is the red-black numbering the solver works in: with this order
+/// its renumbering is a few contiguous block moves instead of a scattered gather.
 #[derive(Debug, Clone)]
 pub struct PixelGrid {
     pub width: u32,
@@ -25,11 +28,13 @@ impl PixelGrid {
         let (w, h) = (width as usize, height as usize);
         let mut index_of_cell = vec![NO_PIXEL; w * h];
         let mut pixels = Vec::new();
-        for row in 0..h {
-            for col in 0..w {
-                if mask[row * w + col] {
-                    index_of_cell[row * w + col] = pixels.len() as u32;
-                    pixels.push((row as u32, col as u32));
+        for parity in 0..2 {
+            for row in 0..h {
+                for col in ((row + parity) % 2..w).step_by(2) {
+                    if mask[row * w + col] {
+                        index_of_cell[row * w + col] = pixels.len() as u32;
+                        pixels.push((row as u32, col as u32));
+                    }
                 }
             }
         }

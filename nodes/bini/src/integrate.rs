@@ -21,7 +21,7 @@ pub enum IntegrationError {
     Cancelled,
 }
 
-/// Per-pixel normal data in BiNI's camera frame (mask pixels in raster order).
+/// Per-pixel normal data in BiNI's camera frame (mask pixels in the grid's numbering).
 #[derive(Debug, Clone)]
 pub struct NormalField {
     /// Up component.
@@ -158,6 +158,7 @@ pub type Monitor<'a> = &'a mut dyn FnMut(usize, usize, f64) -> Result<(), Integr
 fn sigmoid(x: f64, k: f64) -> f64 {
     1.0 / (1.0 + (-k * x).exp())
 }
+
 
 /// Per-side bilateral weights (wu for the up row, 1 − wu for the down row, wv for the right
 /// row, 1 − wv for the left row).

@@ -33,7 +33,8 @@ pub fn grid_mesh(grid: &PixelGrid, position: &[[f64; 3]], keep: &[bool], facing:
         let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
         len > 0.0 && (nrm[2] / len).abs() > min_abs_normal_z
     };
-    for tl in 0..n {
+    // Raster order of the top-left corners, whatever the pixel numbering.
+    for tl in grid.index_of_cell.iter().filter(|&&i| i != NO_PIXEL).map(|&i| i as usize) {
         if !keep[tl] {
             continue;
         }

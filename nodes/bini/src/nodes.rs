@@ -331,8 +331,12 @@ econ_engine::params! {
         max_iter: usize = 150,
         /// IRLS stops when the relative energy change is below this.
         tol: f64 = 1e-4,
-        /// CG stops at ‖r‖ ≤ cg_tol·‖b‖ in every IRLS iteration.
-        cg_tol: f64 = 1e-3,
+        /// CG stops at ‖r‖ ≤ cg_tol·‖b‖ in every IRLS iteration. ECON's Jacobi-CG uses 1e-3;
+        /// a residual of 3e-3 after multigrid-CG leaves a smaller error than that (the smooth
+        /// modes Jacobi-CG leaves behind are solved), and on the synthetic case gives equal or
+        /// lower errors for 40 % of the CG work. Set 1e-3 with `preconditioner: "jacobi"` to
+        /// follow the reference step by step.
+        cg_tol: f64 = 3e-3,
         /// Most CG iterations per IRLS iteration.
         cg_max_iter: usize = 5000,
         /// λ_d: weight of the body-depth prior on Ω_n ∩ Ω_z (front and back).

@@ -315,21 +315,35 @@ impl<T: Real> Level<T> {
         }
     }
 
-    /// `r = b − A x` right after a forward sweep: the black half-sweep has just zeroed the
-    /// black residual (up to rounding), so only the red rows are computed.
-    fn residual_after_presmooth(&self, b: &[T], x: &[T], r: &mut [T]) {
-        let (r_red, r_black) = r.split_at_mut(self.n_red);
-        r_black.fill(T::ZERO);
+    /// The coarse right-hand side `Pᵀ(b − A x)` right after a forward sweep, without forming
+    /// the residual: the black half-sweep has just solved the black rows (their residual is 0
+    /// up to rounding), so each aggregate sums the residuals of its red children.
+    fn restrict_residual_after_presmooth(
+        &self,
+        b: &[T],
+        x: &[T],
+        children: &[[u32; 4]],
+        parent_of_fine: &[u32],
+        coarse_b: &mut [T],
+    ) {
         let other = self.other_block(x, 0);
-        chunked(r_red, |range, out| {
-            for (o, i) in out.iter_mut().zip(range) {
-                *o = b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+        let n_red = self.n_red;
+        chunked(coarse_b, |range, out| {
+            for (o, ch) in out.iter_mut().zip(&children[range]) {
+                let mut sum = T::ZERO;
+                for &f in ch {
+                    let i = f as usize;
+                    if f != NO_CHILD && i < n_red {
+                        sum += b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+                    }
+                }
+                *o = sum;
             }
             0.0
         });
         for p in &self.partners[..self.n_red_partners] {
             let v = p.weight * x[p.other as usize];
-            r[p.node as usize] += v;
+            coarse_b[parent_of_fine[p.node as usize] as usize] += v;
         }
     }
 
@@ -491,6 +505,9 @@ struct CoarseLevel {
     children: Vec<[u32; 4]>,
     /// For each fine partner entry: the index of the coarse partner entry it adds to.
     partner_of_fine_partner: Vec<u32>,
+    /// Per fine node and grid slot: 1 where the edge leaves the node's aggregate (its weight
+    /// goes into the coarse edge), 0 where it stays inside (it cancels in `PᵀAP`).
+    crossing: Vec<[f32; N_GRID]>,
 }
 
 const NO_CHILD: u32 = u32::MAX;
@@ -535,7 +552,18 @@ fn coarsen(fine: &Level<f32>, coords: &[NodeCoord]) -> (CoarseLevel, Vec<NodeCoo
     }
     let partner_of_fine_partner =
         fine.partners.iter().map(|p| entry_of_node[parent_of_fine[p.node as usize] as usize]).collect();
-    (CoarseLevel { op, parent_of_fine, children, partner_of_fine_partner }, coarse_coords)
+    let crossing = (0..fine.n())
+        .map(|i| {
+            let base = if i < fine.n_red { fine.n_red } else { 0 };
+            let mut m = [0.0; N_GRID];
+            for (slot, v) in m.iter_mut().enumerate() {
+                let j = base + fine.nbr[i][slot] as usize;
+                *v = if j < fine.n() && parent_of_fine[j] != parent_of_fine[i] { 1.0 } else { 0.0 };
+            }
+            m
+        })
+        .collect();
+    (CoarseLevel { op, parent_of_fine, children, partner_of_fine_partner, crossing }, coarse_coords)
 }
 
 /// A multigrid hierarchy over a fixed pixel-graph structure. The aggregation is built once;
@@ -547,14 +575,22 @@ pub(crate) struct Multigrid {
     fine: Level<f32>,
     levels: Vec<CoarseLevel>,
     coarsest: DenseFactor,
-    /// Scratch per level (index 0 = finest): right-hand side, solution, residual.
-    scratch: Vec<[Vec<f32>; 3]>,
+    /// Scratch per level (index 0 = finest): right-hand side, solution.
+    scratch: Vec<[Vec<f32>; 2]>,
     pub smoothing_sweeps: usize,
 }
 
 /// Coarsening stops at or below this many nodes; the rest is solved densely (the dense
 /// factorisation is redone every IRLS iteration, so this stays small).
 const COARSEST_MAX_NODES: usize = 160;
+
+/// Over-correction of the coarse-grid correction. Piecewise-constant aggregation underestimates
+/// smooth errors (the coarse functions are blocky), and scaling the correction is the classic
+/// remedy (Braess 1995; Vaněk's over-correction). The V-cycle stays symmetric positive definite
+/// for any positive weight. Measured on the 512² d-BiNI case (CG steps over all IRLS iterations
+/// at cg_tol 3e-3): 1.0 → 127, 1.3 → 100, 1.5 → 88, 1.6 → 88, 1.7 → 84, 1.8 → 90, 2.0 → 110,
+/// 2.5 → 181.
+const COARSE_CORRECTION_WEIGHT: f32 = 1.6;
 const MAX_LEVELS: usize = 24;
 
 impl Multigrid {
@@ -581,10 +617,10 @@ impl Multigrid {
             coords = coarse_coords;
         }
         let n = fine.n();
-        let mut scratch = vec![[vec![0.0; n], vec![0.0; n], vec![0.0; n]]];
+        let mut scratch = vec![[vec![0.0; n], vec![0.0; n]]];
         for l in &levels {
             let n = l.op.n();
-            scratch.push([vec![0.0; n], vec![0.0; n], vec![0.0; n]]);
+            scratch.push([vec![0.0; n], vec![0.0; n]]);
         }
         let mut mg = Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 };
         mg.update(fine64);
@@ -608,30 +644,24 @@ impl Multigrid {
             let (finer_levels, rest) = self.levels.split_at_mut(li);
             let finer: &Level<f32> = if li == 0 { &self.fine } else { &finer_levels[li - 1].op };
             let level = &mut rest[0];
-            let parent = &level.parent_of_fine;
             let coarse = &mut level.op;
-            let fine_other = |i: usize, s: usize| {
-                let base = if i < finer.n_red { finer.n_red } else { 0 };
-                base + finer.nbr[i][s] as usize
-            };
-            let children = &level.children;
-            let (shift, weight) = (&mut coarse.shift, &mut coarse.weight);
-            shift.par_iter_mut().zip(weight.par_iter_mut()).zip(children.par_iter()).enumerate().with_min_len(CHUNK).for_each(
-                |(ci, ((s, w), ch))| {
-                    *s = 0.0;
-                    *w = [0.0; N_GRID];
+            let (children, crossing) = (&level.children, &level.crossing);
+            chunked2(&mut coarse.shift, &mut coarse.weight, |range, s_out, w_out| {
+                for ((s, w), ch) in s_out.iter_mut().zip(w_out.iter_mut()).zip(&children[range]) {
+                    let (mut sum_s, mut sum_w) = (0.0f32, [0.0f32; N_GRID]);
                     for &f in ch.iter().filter(|&&f| f != NO_CHILD) {
                         let f = f as usize;
-                        *s += finer.shift[f];
+                        sum_s += finer.shift[f];
+                        let (fw, m) = (&finer.weight[f], &crossing[f]);
                         for slot in 0..N_GRID {
-                            let fw = finer.weight[f][slot];
-                            if fw != 0.0 && parent[fine_other(f, slot)] as usize != ci {
-                                w[slot] += fw;
-                            }
+                            sum_w[slot] += fw[slot] * m[slot];
                         }
                     }
-                },
-            );
+                    *s = sum_s;
+                    *w = sum_w;
+                }
+                0.0
+            });
             for p in coarse.partners.iter_mut() {
                 p.weight = 0.0;
             }
@@ -644,8 +674,9 @@ impl Multigrid {
         self.coarsest = DenseFactor::factor(coarsest);
     }
 
-    /// `z = M⁻¹ r` with one symmetric V-cycle (red-black Gauss-Seidel down, its adjoint up).
-    fn apply(&mut self, r: &[f64], z: &mut [f64]) {
+    /// `z = M⁻¹ r` with one symmetric V-cycle (red-black Gauss-Seidel down, its adjoint up);
+    /// returns `r·z`.
+    fn apply(&mut self, r: &[f64], z: &mut [f64]) -> f64 {
         chunked(&mut self.scratch[0][0], |range, out| {
             for (o, &v) in out.iter_mut().zip(&r[range]) {
                 *o = v as f32;
@@ -657,25 +688,13 @@ impl Multigrid {
         for li in 0..n_levels {
             let op: &Level<f32> = if li == 0 { &self.fine } else { &self.levels[li - 1].op };
             let (lo, hi) = self.scratch.split_at_mut(li + 1);
-            let [b, x, res] = &mut lo[li];
+            let [b, x] = &mut lo[li];
             op.presmooth_from_zero(b, x, self.smoothing_sweeps);
-            op.residual_after_presmooth(b, x, res);
-            let bc = &mut hi[0][0];
-            let children = &self.levels[li].children;
-            let res: &[f32] = res;
-            chunked(bc, |range, out| {
-                for (o, ch) in out.iter_mut().zip(&children[range]) {
-                    let mut s = 0.0;
-                    for &f in ch.iter().filter(|&&f| f != NO_CHILD) {
-                        s += res[f as usize];
-                    }
-                    *o = s;
-                }
-                0.0
-            });
+            let level = &self.levels[li];
+            op.restrict_residual_after_presmooth(b, x, &level.children, &level.parent_of_fine, &mut hi[0][0]);
         }
         {
-            let [b, x, _] = &mut self.scratch[n_levels];
+            let [b, x] = &mut self.scratch[n_levels];
             self.coarsest.solve(b, x);
         }
         // Up: prolong the correction, smooth with the adjoint sweep.
@@ -683,11 +702,11 @@ impl Multigrid {
             let op: &Level<f32> = if li == 0 { &self.fine } else { &self.levels[li - 1].op };
             let (lo, hi) = self.scratch.split_at_mut(li + 1);
             let xc: &[f32] = &hi[0][1];
-            let [b, x, _] = &mut lo[li];
+            let [b, x] = &mut lo[li];
             let parent = &self.levels[li].parent_of_fine;
             chunked(x, |range, out| {
                 for (o, &p) in out.iter_mut().zip(&parent[range]) {
-                    *o += xc[p as usize];
+                    *o += COARSE_CORRECTION_WEIGHT * xc[p as usize];
                 }
                 0.0
             });
@@ -695,11 +714,13 @@ impl Multigrid {
         }
         let x0 = &self.scratch[0][1];
         chunked(z, |range, out| {
-            for (o, &v) in out.iter_mut().zip(&x0[range]) {
+            let mut rz = 0.0;
+            for ((o, &v), &r) in out.iter_mut().zip(&x0[range.clone()]).zip(&r[range]) {
                 *o = v as f64;
+                rz += r * *o;
             }
-            0.0
-        });
+            rz
+        })
     }
 }
 
@@ -827,9 +848,7 @@ impl CgSolver {
             }
             Preconditioner::Multigrid => {
                 let mg = self.multigrid.as_mut().expect("multigrid built for this preconditioner");
-                mg.apply(&self.r, &mut self.z);
-                let (r, z) = (&self.r, &self.z);
-                chunked_sum(r.len(), |range| r[range.clone()].iter().zip(&z[range]).map(|(a, b)| a * b).sum())
+                mg.apply(&self.r, &mut self.z)
             }
         }
     }

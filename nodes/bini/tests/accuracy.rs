@@ -74,9 +74,12 @@ fn synthetic(noisy: bool) -> Synthetic {
     }
 }
 
-/// ECON's settings; d-BiNI runs with the multigrid preconditioner (its acceptance is on errors).
+/// ECON's settings with the `dbini` node's solver defaults (multigrid, `cg_tol` 3e-3; its
+/// acceptance is on errors).
 fn econ_settings() -> IrlsSettings {
-    IrlsSettings { k: 4.0, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() }
+    let node = econ_bini::DbiniParams::default();
+    assert_eq!((node.k, node.preconditioner.as_str()), (4.0, "multigrid"));
+    IrlsSettings { k: node.k, cg_tol: node.cg_tol, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() }
 }
 
 /// d-BiNI with ECON's weights and settings on a synthetic case, and its pooled front+back

@@ -6,7 +6,7 @@
 //! away from the camera (orthographic) or log-depth (perspective).
 
 use crate::grid::{NO_PIXEL, PixelGrid};
-use crate::par::chunked2;
+use crate::par::{chunked, chunked2, chunked_sum};
 use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
     SLOT_UP,
@@ -337,14 +337,28 @@ fn check_settings(s: &IrlsSettings) -> Result<(), IntegrationError> {
 
 /// Mean of `prior − z` over the valid prior pixels (0 when there are none).
 fn prior_offset(prior: &DepthPrior, z: &[f64]) -> f64 {
-    let (mut sum, mut count) = (0.0, 0usize);
-    for ((&p, &v), &zi) in prior.value.iter().zip(&prior.valid).zip(z) {
-        if v {
-            sum += p - zi;
-            count += 1;
-        }
+    let count = prior.valid.iter().filter(|&&v| v).count();
+    if count == 0 {
+        return 0.0;
     }
-    if count == 0 { 0.0 } else { sum / count as f64 }
+    let sum = chunked_sum(z.len(), |range| {
+        let mut s = 0.0;
+        for i in range {
+            if prior.valid[i] {
+                s += prior.value[i] - z[i];
+            }
+        }
+        s
+    });
+    sum / count as f64
+}
+
+/// `z += offset` in parallel chunks.
+fn shift_all(z: &mut [f64], offset: f64) {
+    chunked(z, |_, out| {
+        out.iter_mut().for_each(|v| *v += offset);
+        0.0
+    });
 }
 
 /// BiNI on one normal map, optionally fused with a depth prior of weight `lambda_prior`
@@ -393,7 +407,7 @@ pub fn bini(
                 }
             }
             let offset = prior_offset(p, &z);
-            z.iter_mut().for_each(|v| *v += offset);
+            shift_all(&mut z, offset);
         }
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
@@ -501,19 +515,21 @@ pub fn dbini(
     let mut w_back = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
     let mut z = vec![0.0; 2 * n];
     let extra_energy = |z: &[f64]| {
-        let mut e = 0.0;
-        for i in 0..n {
-            if prior_front.valid[i] {
-                e += lambda_depth * (z[i] - prior_front.value[i]).powi(2);
+        chunked_sum(n, |range| {
+            let mut e = 0.0;
+            for i in range {
+                if prior_front.valid[i] {
+                    e += lambda_depth * (z[i] - prior_front.value[i]).powi(2);
+                }
+                if prior_back.valid[i] {
+                    e += lambda_depth * (z[n + i] - prior_back.value[i]).powi(2);
+                }
+                if boundary[i] {
+                    e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
+                }
             }
-            if prior_back.valid[i] {
-                e += lambda_depth * (z[n + i] - prior_back.value[i]).powi(2);
-            }
-            if boundary[i] {
-                e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
-            }
-        }
-        e
+            e
+        })
     };
     let half_b = |f: &NormalField| 0.5 * f.nx.iter().zip(&f.ny).map(|(x, y)| 2.0 * (x * x + y * y)).sum::<f64>();
     let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z);
@@ -523,19 +539,21 @@ pub fn dbini(
     for iteration in 0..settings.max_iter {
         assemble_side(grid, front, &w_front, 0, &mut op, &mut rhs);
         assemble_side(grid, back, &w_back, n, &mut op, &mut rhs);
-        for i in 0..n {
-            if prior_front.valid[i] {
-                rhs[i] += lambda_depth * prior_front.value[i];
+        let (rhs_front, rhs_back) = rhs.split_at_mut(n);
+        chunked2(rhs_front, rhs_back, |range, front_out, back_out| {
+            for ((f, b), i) in front_out.iter_mut().zip(back_out.iter_mut()).zip(range) {
+                if prior_front.valid[i] {
+                    *f += lambda_depth * prior_front.value[i];
+                }
+                if prior_back.valid[i] {
+                    *b += lambda_depth * prior_back.value[i];
+                }
             }
-            if prior_back.valid[i] {
-                rhs[n + i] += lambda_depth * prior_back.value[i];
-            }
-        }
+            0.0
+        });
         let (z_front, z_back) = z.split_at_mut(n);
-        let offset_front = prior_offset(prior_front, z_front);
-        z_front.iter_mut().for_each(|v| *v += offset_front);
-        let offset_back = prior_offset(prior_back, z_back);
-        z_back.iter_mut().for_each(|v| *v += offset_back);
+        shift_all(z_front, prior_offset(prior_front, z_front));
+        shift_all(z_back, prior_offset(prior_back, z_back));
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);

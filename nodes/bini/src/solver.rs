@@ -327,13 +327,12 @@ impl<T: Real> Level<T> {
         coarse_b: &mut [T],
     ) {
         let other = self.other_block(x, 0);
-        let n_red = self.n_red;
         chunked(coarse_b, |range, out| {
             for (o, ch) in out.iter_mut().zip(&children[range]) {
                 let mut sum = T::ZERO;
-                for &f in ch {
-                    let i = f as usize;
-                    if f != NO_CHILD && i < n_red {
+                for &f in &ch[..2] {
+                    if f != NO_CHILD {
+                        let i = f as usize;
                         sum += b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
                     }
                 }
@@ -501,7 +500,8 @@ struct CoarseLevel {
     op: Level<f32>,
     /// Fine node → its aggregate here.
     parent_of_fine: Vec<u32>,
-    /// The (up to four) fine nodes of each aggregate, `u32::MAX` where fewer.
+    /// The (up to four) fine nodes of each aggregate: red ones in slots 0–1, black ones in
+    /// 2–3, `u32::MAX` in unused slots.
     children: Vec<[u32; 4]>,
     /// For each fine partner entry: the index of the coarse partner entry it adds to.
     partner_of_fine_partner: Vec<u32>,
@@ -528,8 +528,10 @@ fn coarsen(fine: &Level<f32>, coords: &[NodeCoord]) -> (CoarseLevel, Vec<NodeCoo
             raster.push(c);
             raster_children.push([NO_CHILD; 4]);
         }
+        // Red children in slots 0-1, black in 2-3 (a 2x2 block has two of each colour).
         let slot = raster_children.last_mut().unwrap();
-        let free = slot.iter().position(|&v| v == NO_CHILD).expect("a 2x2 aggregate has at most four nodes");
+        let first = if (i as usize) < fine.n_red { 0 } else { 2 };
+        let free = (first..first + 2).find(|&k| slot[k] == NO_CHILD).expect("a 2x2 block has two nodes of each colour");
         slot[free] = i;
     }
     let (order, n_red) = red_black_order(&raster);

@@ -154,37 +154,6 @@ pub(crate) fn dilated_blocks(layout: &Layout, keep: impl Fn(usize) -> bool) -> V
     out
 }
 
-/// Fine-level blocks that hold the prolongation (by degree-1 refinement) of the nodes of a
-/// coarse level where `keep` holds. Coarse node `m` reaches fine nodes `2m-1 ..= 2m+1`.
-pub(crate) fn child_blocks(coarse: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
-    let mut out = Vec::new();
-    for (bi, b) in coarse.blocks.iter().enumerate() {
-        let mut lo = [false; 3];
-        let mut any = false;
-        for l in 0..BLOCK_NODES {
-            if keep(bi * BLOCK_NODES + l) {
-                any = true;
-                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
-                for a in 0..3 {
-                    lo[a] |= c[a] == 0;
-                }
-            }
-        }
-        if !any {
-            continue;
-        }
-        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=1;
-        for dz in range(2) {
-            for dy in range(1) {
-                for dx in range(0) {
-                    out.push([2 * b[0] + dx, 2 * b[1] + dy, 2 * b[2] + dz]);
-                }
-            }
-        }
-    }
-    out
-}
-
 /// Coarse-level blocks that receive the restriction of a fine level's nodes where `keep` holds.
 pub(crate) fn parent_blocks(fine: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
     let mut out = Vec::new();
@@ -273,4 +242,103 @@ pub(crate) fn layout_from(level: u32, blocks: impl IntoIterator<Item = [i32; 3]>
         layout.ensure_block(b);
     }
     layout
+}
+
+/// Blocks of `layout` whose kept slots reach `lo` slots below and `hi` slots above themselves
+/// (per axis; `lo`, `hi` ≤ 8): the blocks that such a stencil touches.
+pub(crate) fn reach_blocks(layout: &Layout, keep: impl Fn(usize) -> bool, lo_reach: i32, hi_reach: i32) -> Vec<[i32; 3]> {
+    let mut out = Vec::new();
+    for (bi, b) in layout.blocks.iter().enumerate() {
+        let mut lo = [false; 3];
+        let mut hi = [false; 3];
+        let mut any = false;
+        for l in 0..BLOCK_NODES {
+            if keep(bi * BLOCK_NODES + l) {
+                any = true;
+                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
+                for a in 0..3 {
+                    lo[a] |= c[a] < lo_reach;
+                    hi[a] |= c[a] > BLOCK - 1 - hi_reach;
+                }
+            }
+        }
+        if !any {
+            continue;
+        }
+        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 1 } else { 0 });
+        for dz in range(2) {
+            for dy in range(1) {
+                for dx in range(0) {
+                    out.push([b[0] + dx, b[1] + dy, b[2] + dz]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Fine-level cell blocks that hold the refinement of the quadratic B-splines of the coarse
+/// cells where `keep` holds. Coarse cell `c` refines into fine cells `2c-1 ..= 2c+2`.
+pub(crate) fn child_cell_blocks(coarse: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
+    let mut out = Vec::new();
+    for (bi, b) in coarse.blocks.iter().enumerate() {
+        let mut lo = [false; 3];
+        let mut hi = [false; 3];
+        let mut any = false;
+        for l in 0..BLOCK_NODES {
+            if keep(bi * BLOCK_NODES + l) {
+                any = true;
+                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
+                for a in 0..3 {
+                    lo[a] |= c[a] == 0;
+                    hi[a] |= c[a] == BLOCK - 1;
+                }
+            }
+        }
+        if !any {
+            continue;
+        }
+        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 2 } else { 1 });
+        for dz in range(2) {
+            for dy in range(1) {
+                for dx in range(0) {
+                    out.push([2 * b[0] + dx, 2 * b[1] + dy, 2 * b[2] + dz]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Refinement of a cell-centred quadratic B-spline field to the next level: fine cell `j` is
+/// ¾ of its parent `j/2` plus ¼ of the parent's neighbour on `j`'s side (per axis).
+pub(crate) fn prolong_cells(coarse_layout: &Layout, coarse: &[f32], fine_layout: &Layout) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut fine = vec![0.0f32; fine_layout.n_slots()];
+    fine.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || vec![0.0f32; 6 * 6 * 6],
+        |buf, (bi, out)| {
+            let fb = fine_layout.blocks[bi];
+            // Fine cells 8fb .. 8fb+7 draw on coarse cells 4fb-1 .. 4fb+4.
+            let lo = [4 * fb[0] - 1, 4 * fb[1] - 1, 4 * fb[2] - 1];
+            coarse_layout.gather_box(coarse, lo, [6, 6, 6], 0.0, buf);
+            let taps = |l: usize| -> [(usize, f32); 2] {
+                let p = (l >> 1) + 1;
+                [(p, 0.75), (if l & 1 == 1 { p + 1 } else { p - 1 }, 0.25)]
+            };
+            for l in 0..BLOCK_NODES {
+                let (tx, ty, tz) = (taps(l & 7), taps((l >> 3) & 7), taps(l >> 6));
+                let mut acc = 0.0f32;
+                for &(z, wz) in &tz {
+                    for &(y, wy) in &ty {
+                        for &(x, wx) in &tx {
+                            acc += wx * wy * wz * buf[x + 6 * y + 36 * z];
+                        }
+                    }
+                }
+                out[l] = acc;
+            }
+        },
+    );
+    fine
 }

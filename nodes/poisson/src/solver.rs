@@ -23,7 +23,10 @@
 use rayon::prelude::*;
 
 use crate::extract::{cell_loops, edge_start};
-use crate::grid::{child_blocks, dilated_blocks, layout_from, parent_blocks, prolong, restrict, Layout, BLOCK_NODES, KeyMap};
+use crate::grid::{
+    child_cell_blocks, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, KeyMap, Layout,
+    BLOCK_NODES,
+};
 use crate::PoissonError;
 
 /// Settings of one reconstruction (see the node params for their meaning).
@@ -96,6 +99,39 @@ fn cell_weights(u: [f64; 3], level: u32) -> ([i32; 3], [f32; 8]) {
 
 fn corner(base: [i32; 3], k: usize) -> [i32; 3] {
     [base[0] + (k & 1) as i32, base[1] + ((k >> 1) & 1) as i32, base[2] + ((k >> 2) & 1) as i32]
+}
+
+/// Quadratic B-spline weights of `u` at `level`: the first of the 3×3×3 cells whose splines
+/// (centred on cell centres, support 3 cells) cover `u`, and the 3 weights per axis.
+fn quadratic_weights(u: [f64; 3], level: u32) -> ([i32; 3], [[f32; 3]; 3]) {
+    let n = (1u32 << level) as f64;
+    let mut first = [0i32; 3];
+    let mut w = [[0f32; 3]; 3];
+    for a in 0..3 {
+        let t = (u[a] * n).clamp(0.0, n - 1e-9);
+        let c = t.floor();
+        let f = t - c;
+        first[a] = c as i32 - 1;
+        w[a] = [(0.5 * (1.0 - f) * (1.0 - f)) as f32, (0.75 - (f - 0.5) * (f - 0.5)) as f32, (0.5 * f * f) as f32];
+    }
+    (first, w)
+}
+
+/// Cell blocks holding the 3×3×3 quadratic splines of every point at `level`.
+fn cell_point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
+    let mut out = Vec::with_capacity(units.len());
+    for &u in units {
+        let (first, _) = quadratic_weights(u, level);
+        for k in 0..8 {
+            let c = [first[0] + 2 * (k & 1) as i32, first[1] + 2 * ((k >> 1) & 1) as i32, first[2] + 2 * ((k >> 2) & 1) as i32];
+            if c.iter().all(|&x| x >= 0) {
+                out.push([c[0] >> 3, c[1] >> 3, c[2] >> 3]);
+            }
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
 }
 
 fn point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
@@ -265,7 +301,9 @@ pub fn reconstruct(
     let mean_splat_depth = splat_depths.iter().sum::<f64>() / n_points as f64;
     let total_area: f64 = areas.iter().sum();
 
-    // Splat area-weighted normals at their depths and refine them to the finest level.
+    // Splat area-weighted normals at their depths as cell-centred quadratic B-splines (the
+    // box filter convolved with itself three times, as in the 2006 paper) and refine them to
+    // the finest level.
     let mut field_v: Option<(Layout, [Vec<f32>; 3])> = None;
     for level in l0..=depth {
         if cancelled() {
@@ -280,13 +318,13 @@ pub fn reconstruct(
             })
             .collect();
         let here_units: Vec<[f64; 3]> = here.iter().map(|&i| units[i]).collect();
-        let mut blocks = point_blocks(&here_units, level);
+        let mut blocks = cell_point_blocks(&here_units, level);
         if let Some((coarse_layout, coarse)) = &field_v {
-            blocks.extend(child_blocks(coarse_layout, |s| coarse.iter().any(|c| c[s] != 0.0)));
+            blocks.extend(child_cell_blocks(coarse_layout, |s| coarse.iter().any(|c| c[s] != 0.0)));
         }
         let layout = layout_from(level, blocks);
         let mut v: [Vec<f32>; 3] = match &field_v {
-            Some((cl, c)) => std::array::from_fn(|a| prolong(cl, &c[a], &layout, 0.0)),
+            Some((cl, c)) => std::array::from_fn(|a| prolong_cells(cl, &c[a], &layout)),
             None => std::array::from_fn(|_| vec![0.0; layout.n_slots()]),
         };
         for &i in &here {
@@ -294,14 +332,21 @@ pub fn reconstruct(
             let fl = d.floor() as u32;
             let frac = d - fl as f64;
             let share = if fl == level { if fl == depth { 1.0 } else { 1.0 - frac } } else { frac };
-            let (base, w) = cell_weights(units[i], level);
+            let (first, w) = quadratic_weights(units[i], level);
             let scale = share * areas[i] / (h * h * h);
             let n = normals[i];
             let len = ((n[0] as f64).powi(2) + (n[1] as f64).powi(2) + (n[2] as f64).powi(2)).sqrt();
-            for k in 0..8 {
-                if let Some(s) = layout.slot(corner(base, k)) {
-                    for a in 0..3 {
-                        v[a][s] += (scale * w[k] as f64 * n[a] as f64 / len) as f32;
+            let dir: [f64; 3] = std::array::from_fn(|a| scale * n[a] as f64 / len);
+            for z in 0..3 {
+                for y in 0..3 {
+                    for x in 0..3 {
+                        let c = [first[0] + x as i32, first[1] + y as i32, first[2] + z as i32];
+                        if let Some(s) = layout.slot(c) {
+                            let wk = (w[0][x] * w[1][y] * w[2][z]) as f64;
+                            for a in 0..3 {
+                                v[a][s] += (wk * dir[a]) as f32;
+                            }
+                        }
                     }
                 }
             }
@@ -310,9 +355,10 @@ pub fn reconstruct(
     }
     let (v_layout, v) = field_v.ok_or(PoissonError::Failed("no levels".into()))?;
 
-    // Divergence right-hand side on the finest level: b_n = ∫ ∇φ_n · V.
+    // Divergence right-hand side on the finest level: b_n = ∫ ∇φ_n · V. Cell c's spline
+    // reaches nodes c-1 ..= c+2.
     let h_fine = 1.0 / (1u64 << depth) as f64;
-    let mut fine_blocks = dilated_blocks(&v_layout, |s| v.iter().any(|c| c[s] != 0.0));
+    let mut fine_blocks = reach_blocks(&v_layout, |s| v.iter().any(|c| c[s] != 0.0), 1, 2);
     fine_blocks.extend(point_blocks(&units, depth));
     let fine_layout = layout_from(depth, fine_blocks);
     let b_fine = divergence(&v_layout, &v, &fine_layout, h_fine);
@@ -539,41 +585,74 @@ fn mask_domain(layout: &Layout, active: &mut [bool]) {
     }
 }
 
-fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> Vec<f32> {
-    // ∫ ∂_a φ_n φ_m = h² G(d_a) M(d_b) M(d_c), G(−1) = ½, G(+1) = −½ (d = m − n).
-    let g = |d: i32| match d {
-        -1 => 0.5,
-        1 => -0.5,
-        _ => 0.0,
+/// 1-D integrals of the hat at node 0 (value and derivative, unit spacing) against the
+/// quadratic B-spline of cell `c` (centred at `c + ½`), for `c` = −2 ..= 1.
+fn hat_spline_integrals() -> ([f64; 4], [f64; 4]) {
+    let hat = |x: f64| (1.0 - x.abs()).max(0.0);
+    let dhat = |x: f64| if x > -1.0 && x < 0.0 { 1.0 } else if x > 0.0 && x < 1.0 { -1.0 } else { 0.0 };
+    let spline = |x: f64| {
+        let a = x.abs();
+        if a < 0.5 {
+            0.75 - a * a
+        } else if a < 1.5 {
+            0.5 * (1.5 - a) * (1.5 - a)
+        } else {
+            0.0
+        }
     };
-    let stencil: [[f32; 27]; 3] = std::array::from_fn(|axis| {
+    // Both are polynomials (degree ≤ 2) on every half-unit interval: 2-point Gauss is exact.
+    let g = 0.5 / 3f64.sqrt();
+    let mut m = [0.0; 4];
+    let mut d = [0.0; 4];
+    for (k, c) in (-2i32..=1).enumerate() {
+        for j in -8..8 {
+            let mid = 0.25 + 0.5 * j as f64;
+            for x in [mid - 0.5 * g, mid + 0.5 * g] {
+                let b = spline(x - (c as f64 + 0.5));
+                m[k] += 0.25 * hat(x) * b;
+                d[k] += 0.25 * dhat(x) * b;
+            }
+        }
+    }
+    (m, d)
+}
+
+/// `b_n = ∫ ∇φ_n · V` on the nodes of `layout`, `V` a cell-centred quadratic B-spline field on
+/// `v_layout` (same level).
+fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> Vec<f32> {
+    let (m, d) = hat_spline_integrals();
+    // Stencil over cell offsets c − n = −2 ..= 1 per axis: h² D(axis) M M.
+    let stencil: [[f32; 64]; 3] = std::array::from_fn(|axis| {
         std::array::from_fn(|o| {
-            let d = [(o % 3) as i32 - 1, ((o / 3) % 3) as i32 - 1, (o / 9) as i32 - 1];
+            let k = [o % 4, (o / 4) % 4, o / 16];
             let mut val = h * h;
             for a in 0..3 {
-                val *= if a == axis { g(d[a]) } else { mass_1d(d[a], false) };
+                val *= if a == axis { d[k[a]] } else { m[k[a]] };
             }
             val as f32
         })
     });
     let mut out = vec![0.0f32; layout.n_slots()];
     out.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
-        || vec![0.0f32; 1000],
+        || vec![0.0f32; 11 * 11 * 11],
         |buf, (bi, out)| {
             let b = layout.blocks[bi];
-            let lo = [b[0] * 8 - 1, b[1] * 8 - 1, b[2] * 8 - 1];
+            let lo = [b[0] * 8 - 2, b[1] * 8 - 2, b[2] * 8 - 2];
             for axis in 0..3 {
-                v_layout.gather_box(&v[axis], lo, [10, 10, 10], 0.0, buf);
+                v_layout.gather_box(&v[axis], lo, [11, 11, 11], 0.0, buf);
+                if buf.iter().all(|&x| x == 0.0) {
+                    continue;
+                }
                 let st = &stencil[axis];
                 for l in 0..BLOCK_NODES {
                     let c = [l & 7, (l >> 3) & 7, l >> 6];
                     let mut acc = 0.0f32;
                     let mut o = 0;
-                    for dz in 0..3 {
-                        for dy in 0..3 {
-                            let row = c[0] + 10 * (c[1] + dy) + 100 * (c[2] + dz);
-                            acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2];
-                            o += 3;
+                    for dz in 0..4 {
+                        for dy in 0..4 {
+                            let row = c[0] + 11 * (c[1] + dy) + 121 * (c[2] + dz);
+                            acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2] + st[o + 3] * buf[row + 3];
+                            o += 4;
                         }
                     }
                     out[l] += acc;
@@ -652,8 +731,7 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
                 let idx = *vertex_of_edge.entry(key).or_insert_with(|| {
                     let mut n1 = n0;
                     n1[axis] += 1;
-                    let (v0, v1) = (value_at(n0), value_at(n1));
-                    let t = ((iso - v0) / (v1 - v0)).clamp(1e-3, 1.0 - 1e-3) as f64;
+                    let t = edge_root(&value_at, n0, n1, axis, iso).clamp(1e-3, 1.0 - 1e-3);
                     let mut p = [0f32; 3];
                     for a in 0..3 {
                         let g = n0[a] as f64 + if a == axis { t } else { 0.0 };
@@ -696,6 +774,66 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
         }
     }
     (positions, triangles)
+}
+
+/// Where `iso` crosses the grid edge `n0 → n1` (`n1 = n0 + e_axis`), as a fraction of the edge.
+///
+/// Linear interpolation of the two end values is exact for the trilinear field but places
+/// vertices on the chords of a surface that is smooth across cells. Instead, fit along the
+/// edge the quadratic that matches both end values and the ratio of the end slopes, each slope
+/// a central difference over the neighbouring nodes (Hermite-style, as PoissonRecon's default
+/// non-linear fit), and take its root; fall back to linear where that is undefined.
+fn edge_root(value_at: &impl Fn([i32; 3]) -> f32, n0: [i32; 3], n1: [i32; 3], axis: usize, iso: f32) -> f64 {
+    let (x0, x1) = (value_at(n0) as f64, value_at(n1) as f64);
+    let iso = iso as f64;
+    let linear = (iso - x0) / (x1 - x0);
+    let mut before = n0;
+    before[axis] -= 1;
+    let mut after = n1;
+    after[axis] += 1;
+    let (xb, xa) = (value_at(before) as f64, value_at(after) as f64);
+    let delta = x1 - x0;
+    let (s0, s1) = (0.5 * (x1 - xb), 0.5 * (xa - x0));
+    let mean = 0.5 * (s0 + s1);
+    if !(xb.is_finite() && xa.is_finite()) || mean * delta <= 0.0 {
+        return linear;
+    }
+    // Scale the slopes so that they average to the secant: the Hermite cubic is then quadratic.
+    let scale = delta / mean;
+    let (d0, d1) = (s0 * scale, s1 * scale);
+    let c = 3.0 * delta - d1 - 2.0 * d0;
+    // Solve x0 + d0 t + c t² = iso on [0, 1].
+    let (a, b, k) = (c, d0, x0 - iso);
+    let mut sum = 0.0;
+    let mut count = 0;
+    if a.abs() < 1e-12 * (b.abs() + k.abs()) {
+        if b != 0.0 {
+            let t = -k / b;
+            if (0.0..=1.0).contains(&t) {
+                sum += t;
+                count += 1;
+            }
+        }
+    } else {
+        let disc = b * b - 4.0 * a * k;
+        if disc >= 0.0 {
+            let r = disc.sqrt();
+            // Numerically stable pair of roots.
+            let q = -0.5 * (b + b.signum() * r);
+            let roots = [q / a, if q != 0.0 { k / q } else { f64::NAN }];
+            for t in roots {
+                if (0.0..=1.0).contains(&t) {
+                    sum += t;
+                    count += 1;
+                }
+            }
+        }
+    }
+    if count == 0 {
+        linear
+    } else {
+        sum / count as f64
+    }
 }
 
 fn check_input(
@@ -759,4 +897,36 @@ fn estimate_memory(n_sample_blocks: usize, settings: &PoissonSettings) -> Result
         return Err(PoissonError::Memory { depth: settings.depth, needed_bytes: needed, limit_bytes: settings.max_memory_bytes });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hat_spline_integrals_reproduce_constants_and_integrate_by_parts() {
+        let (m, d) = hat_spline_integrals();
+        // The splines are a partition of unity: Σ_c ∫ φ B_c = ∫ φ = 1 and Σ_c ∫ φ' B_c = 0.
+        assert!((m.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{m:?}");
+        assert!(d.iter().sum::<f64>().abs() < 1e-12, "{d:?}");
+        // Symmetry about the node: cells −2 and 1, −1 and 0 mirror each other.
+        assert!((m[0] - m[3]).abs() < 1e-12 && (m[1] - m[2]).abs() < 1e-12);
+        assert!((d[0] + d[3]).abs() < 1e-12 && (d[1] + d[2]).abs() < 1e-12);
+        assert!(d[2] < 0.0 && d[1] > 0.0);
+    }
+
+    #[test]
+    fn edge_root_is_exact_for_linear_and_quadratic_profiles() {
+        // Linear along x: root where it crosses.
+        let lin = |n: [i32; 3]| n[0] as f32 - 0.3;
+        let t = edge_root(&lin, [0, 0, 0], [1, 0, 0], 0, 0.0);
+        assert!((t - 0.3).abs() < 1e-6, "{t}");
+        // A parabola x² − 0.5 sampled at nodes: central slopes are exact for it.
+        let quad = |n: [i32; 3]| (n[0] as f32).powi(2) - 0.5;
+        let t = edge_root(&quad, [0, 0, 0], [1, 0, 0], 0, 0.0);
+        assert!((t - 0.5f64.sqrt()).abs() < 1e-3, "{t}");
+        // Missing neighbours fall back to linear interpolation.
+        let holey = |n: [i32; 3]| if n[0] < 0 || n[0] > 1 { f32::NAN } else { n[0] as f32 - 0.25 };
+        assert!((edge_root(&holey, [0, 0, 0], [1, 0, 0], 0, 0.0) - 0.25).abs() < 1e-6);
+    }
 }

@@ -99,7 +99,10 @@ fn run_dbini(preconditioner: Preconditioner) -> Vec<f64> {
     let grid = PixelGrid::new(s.grid.width, s.grid.height, &s.mask);
     let front = NormalField::from_world(&grid, &s.front, Projection::Orthographic).unwrap();
     let back = NormalField::from_world(&grid, &s.back, Projection::Orthographic).unwrap();
-    let settings = IrlsSettings { k: 4.0, preconditioner, ..IrlsSettings::default() };
+    // The dbini node's defaults (k 4, cg_tol 3e-3 for multigrid); Jacobi at the reference's 1e-3.
+    let node = econ_bini::DbiniParams::default();
+    let cg_tol = if preconditioner == Preconditioner::Jacobi { 1e-3 } else { node.cg_tol };
+    let settings = IrlsSettings { k: node.k, cg_tol, preconditioner, ..IrlsSettings::default() };
     let r = dbini(&grid, &front, &back, &s.prior_front, &s.prior_back, &DbiniWeights::default(), &settings, &mut |_, _, _| {
         Ok(())
     })
@@ -110,6 +113,13 @@ fn run_dbini(preconditioner: Preconditioner) -> Vec<f64> {
 #[divan::bench(sample_count = 5)]
 fn dbini_synthetic_512_multigrid() -> Vec<f64> {
     run_dbini(Preconditioner::Multigrid)
+}
+
+/// The same on one thread (the solver's passes run on the rayon pool the engine installs).
+#[divan::bench(sample_count = 5)]
+fn dbini_synthetic_512_multigrid_one_thread() -> Vec<f64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
+    pool.install(|| run_dbini(Preconditioner::Multigrid))
 }
 
 #[divan::bench(sample_count = 2)]

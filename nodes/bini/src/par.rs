@@ -7,6 +7,22 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
+/// A per-chunk partial result: a sum, or several sums.
+pub(crate) trait Partial: Copy + Send + Default + std::ops::AddAssign {}
+impl Partial for f64 {}
+
+/// Two sums computed in one pass.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Sums2(pub f64, pub f64);
+
+impl std::ops::AddAssign for Sums2 {
+    fn add_assign(&mut self, other: Self) {
+        self.0 += other.0;
+        self.1 += other.1;
+    }
+}
+impl Partial for Sums2 {}
+
 /// Passes over fewer nodes than this run on the calling thread: below it the fork-join costs
 /// more than the second core saves.
 pub(crate) const PARALLEL_MIN_NODES: usize = 12_288;
@@ -41,21 +57,21 @@ where
 }
 
 /// Like [`chunked`] over two outputs of the same length.
-pub(crate) fn chunked2<A: Send, B: Send, F>(a: &mut [A], b: &mut [B], kernel: F) -> f64
+pub(crate) fn chunked2<A: Send, B: Send, P: Partial, F>(a: &mut [A], b: &mut [B], kernel: F) -> P
 where
-    F: Fn(Range<usize>, &mut [A], &mut [B]) -> f64 + Sync,
+    F: Fn(Range<usize>, &mut [A], &mut [B]) -> P + Sync,
 {
     let n = a.len();
     debug_assert_eq!(n, b.len());
     if n < PARALLEL_MIN_NODES {
-        let mut total = 0.0;
+        let mut total = P::default();
         for (c, (ca, cb)) in a.chunks_mut(CHUNK).zip(b.chunks_mut(CHUNK)).enumerate() {
             let start = c * CHUNK;
             total += kernel(start..start + ca.len(), ca, cb);
         }
         return total;
     }
-    let partials: Vec<f64> = a
+    let partials: Vec<P> = a
         .par_chunks_mut(CHUNK)
         .zip(b.par_chunks_mut(CHUNK))
         .enumerate()
@@ -64,7 +80,10 @@ where
             kernel(start..start + ca.len(), ca, cb)
         })
         .collect();
-    partials.iter().sum()
+    partials.into_iter().fold(P::default(), |mut t, p| {
+        t += p;
+        t
+    })
 }
 
 /// Like [`chunked`] for a reduction that writes nothing.

@@ -32,7 +32,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::par::{CHUNK, chunked, chunked2, chunked_sum};
+use crate::par::{CHUNK, Sums2, chunked, chunked2, chunked_sum};
 
 /// Neighbour slots of a node in the assembly format: up, down, left, right, partner in the
 /// other layer.
@@ -892,30 +892,46 @@ impl CgSolver {
             }
             let alpha = rz / pq;
             let (p, q) = (&self.p, &self.q);
-            // x and r advance in one pass.
-            let r_norm_sq = chunked2(&mut self.x, &mut self.r, |range, x_out, r_out| {
-                let mut rr = 0.0;
+            let jacobi = self.preconditioner == Preconditioner::Jacobi;
+            let jacobi_inv = &self.jacobi_inv;
+            // x and r advance in one pass; with Jacobi, r·M⁻¹r comes out of it too (z is
+            // never stored: p = M⁻¹r + βp recomputes it).
+            let Sums2(r_norm_sq, rz_jacobi) = chunked2(&mut self.x, &mut self.r, |range, x_out, r_out| {
+                let (mut rr, mut rz) = (0.0, 0.0);
                 for ((xo, ro), k) in x_out.iter_mut().zip(r_out.iter_mut()).zip(range) {
                     *xo += alpha * p[k];
                     *ro -= alpha * q[k];
                     rr += *ro * *ro;
+                    if jacobi {
+                        rz += *ro * (*ro * jacobi_inv[k]);
+                    }
                 }
-                rr
+                Sums2(rr, rz)
             });
             iterations += 1;
             if r_norm_sq <= tol_sq {
                 break;
             }
-            let rz_new = self.precondition();
+            let rz_new = if jacobi { rz_jacobi } else { self.precondition() };
             let beta = rz_new / rz;
             rz = rz_new;
-            let z = &self.z;
-            chunked(&mut self.p, |range, out| {
-                for (o, k) in out.iter_mut().zip(range) {
-                    *o = z[k] + beta * *o;
-                }
-                0.0
-            });
+            if jacobi {
+                let (r, jacobi_inv) = (&self.r, &self.jacobi_inv);
+                chunked(&mut self.p, |range, out| {
+                    for ((o, &r), &j) in out.iter_mut().zip(&r[range.clone()]).zip(&jacobi_inv[range]) {
+                        *o = r * j + beta * *o;
+                    }
+                    0.0
+                });
+            } else {
+                let z = &self.z;
+                chunked(&mut self.p, |range, out| {
+                    for (o, k) in out.iter_mut().zip(range) {
+                        *o = z[k] + beta * *o;
+                    }
+                    0.0
+                });
+            }
         }
         CgReport { iterations }
     }

@@ -232,3 +232,21 @@ fn a_sphere_cap_integrates_to_its_analytic_depth_orthographically() {
     // Depth spans 20 px; a smooth cap has no discontinuities, so BiNI should be within 0.1 px on average.
     assert!(mae < 0.1, "MAE {mae} px");
 }
+
+#[test]
+fn dbini_gives_the_same_depths_for_any_thread_count() {
+    // The solver splits its passes into fixed chunks and adds partial sums in chunk order, so
+    // the answer (and the cache digest downstream) must not depend on the pool size.
+    let s = synthetic(true);
+    assert!(2 * s.grid.n_pixels() > 4 * 12_288, "the case must be large enough to take the parallel paths");
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| dbini_with_econ_settings(&s).0)
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let other = run(threads);
+        assert_eq!(other.cg_iterations, one.cg_iterations, "{threads} threads");
+        assert!(other.z.iter().zip(&one.z).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads} threads: depths differ");
+    }
+}

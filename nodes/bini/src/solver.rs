@@ -170,6 +170,13 @@ pub(crate) struct Level<T> {
     n_red_partners: usize,
 }
 
+/// `Σ_s w_s · other[nb_s]`.
+#[inline(always)]
+fn neighbour_sum<T: Real>(nb: &[u32; N_GRID], w: &[T; N_GRID], other: &[T]) -> T {
+    (w[0] * other[nb[0] as usize] + w[1] * other[nb[1] as usize])
+        + (w[2] * other[nb[2] as usize] + w[3] * other[nb[3] as usize])
+}
+
 impl<T: Real> Level<T> {
     fn n(&self) -> usize {
         self.nbr.len()
@@ -209,10 +216,13 @@ impl<T: Real> Level<T> {
     /// `Σ_s w_s · other[nbr_s]` of node `i`.
     #[inline(always)]
     fn neighbour_sum(&self, i: usize, other: &[T]) -> T {
-        let nb = &self.nbr[i];
-        let w = &self.weight[i];
-        (w[0] * other[nb[0] as usize] + w[1] * other[nb[1] as usize])
-            + (w[2] * other[nb[2] as usize] + w[3] * other[nb[3] as usize])
+        neighbour_sum(&self.nbr[i], &self.weight[i], other)
+    }
+
+    /// The per-node arrays of nodes `range` (global numbering), for kernels that zip them.
+    #[allow(clippy::type_complexity)]
+    fn rows(&self, range: Range<usize>) -> (&[[u32; N_GRID]], &[[T; N_GRID]], &[T], &[T]) {
+        (&self.nbr[range.clone()], &self.weight[range.clone()], &self.diag[range.clone()], &self.inv_diag[range])
     }
 
     /// `y = A x` and returns `x·y`.
@@ -223,12 +233,13 @@ impl<T: Real> Level<T> {
             let base = self.colour_range(colour).start;
             let other = self.other_block(x, colour);
             dot += chunked(y_block, |range, out| {
+                let range = base + range.start..base + range.end;
+                let (nbr, weight, diag, _) = self.rows(range.clone());
                 let mut d = 0.0;
-                for (o, k) in out.iter_mut().zip(range) {
-                    let i = base + k;
-                    let v = self.diag[i] * x[i] - self.neighbour_sum(i, other);
+                for ((((o, nb), w), &dg), &xi) in out.iter_mut().zip(nbr).zip(weight).zip(diag).zip(&x[range]) {
+                    let v = dg * xi - neighbour_sum(nb, w, other);
                     *o = v;
-                    d += (x[i] * v).to_f64();
+                    d += (xi * v).to_f64();
                 }
                 d
             });
@@ -248,9 +259,12 @@ impl<T: Real> Level<T> {
             let base = self.colour_range(colour).start;
             let other = self.other_block(x, colour);
             chunked(r_block, |range, out| {
-                for (o, k) in out.iter_mut().zip(range) {
-                    let i = base + k;
-                    *o = b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+                let range = base + range.start..base + range.end;
+                let (nbr, weight, diag, _) = self.rows(range.clone());
+                for (((((o, nb), w), &dg), &xi), &bi) in
+                    out.iter_mut().zip(nbr).zip(weight).zip(diag).zip(&x[range.clone()]).zip(&b[range])
+                {
+                    *o = bi - (dg * xi - neighbour_sum(nb, w, other));
                 }
                 0.0
             });
@@ -270,9 +284,10 @@ impl<T: Real> Level<T> {
         let other = if other.is_empty() { T::empty_block() } else { other };
         let base = range.start;
         chunked(own, |range, out| {
-            for (o, k) in out.iter_mut().zip(range) {
-                let i = base + k;
-                *o = (b[i] + self.neighbour_sum(i, other)) * self.inv_diag[i];
+            let range = base + range.start..base + range.end;
+            let (nbr, weight, _, inv_diag) = self.rows(range.clone());
+            for ((((o, nb), w), &inv), &bi) in out.iter_mut().zip(nbr).zip(weight).zip(inv_diag).zip(&b[range]) {
+                *o = (bi + neighbour_sum(nb, w, other)) * inv;
             }
             0.0
         });

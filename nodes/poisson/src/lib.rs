@@ -68,7 +68,7 @@ econ_engine::params! {
         /// Depth of the complete coarse grid.
         full_depth: u32 = 5,
         /// Conjugate-gradient iterations per band level.
-        iterations: u32 = 24,
+        iterations: u32 = 8,
         /// Trim the mesh where the sampling density is low (not implemented; must stay false).
         density_trim: bool = false,
         /// Worker threads (0 = the engine's budget for this node).

@@ -51,7 +51,7 @@ impl Default for PoissonSettings {
             samples_per_node: 1.5,
             scale: 1.1,
             full_depth: 5,
-            iterations: 24,
+            iterations: 8,
             max_memory_bytes: 16 << 30,
         }
     }
@@ -510,6 +510,11 @@ pub fn reconstruct(
                 )));
             }
             mesh = polygonise(&layout, &field, iso_value, &cube);
+            // Closed pieces enclosing less than one finest cell are below the resolution of
+            // the field: a pocket of the level set, e.g. air trapped between toes that fused
+            // across a gap narrower than the splatting kernel.
+            let cell = cube.side / layout.n_max as f64;
+            mesh = drop_subcell_components(mesh.0, mesh.1, cell * cell * cell);
         }
         total = Some((layout, field));
     }
@@ -776,6 +781,52 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
     (positions, triangles)
 }
 
+/// Removes the connected components whose enclosed volume (in absolute value) is below
+/// `min_volume`, always keeping the one of largest volume, and drops their vertices.
+fn drop_subcell_components(positions: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, min_volume: f64) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    let n = positions.len();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for t in &triangles {
+        for k in 1..3 {
+            let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
+            if a != b {
+                parent[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    let mut volume = vec![0f64; n];
+    let mut n_triangles = vec![0usize; n];
+    for t in &triangles {
+        let r = find(&mut parent, t[0]) as usize;
+        let [a, b, c] = t.map(|i| positions[i as usize].map(|x| x as f64));
+        volume[r] += (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2]) + a[2] * (b[0] * c[1] - b[1] * c[0])) / 6.0;
+        n_triangles[r] += 1;
+    }
+    let largest = (0..n).filter(|&r| n_triangles[r] > 0).max_by(|&a, &b| volume[a].abs().total_cmp(&volume[b].abs())).unwrap_or(0);
+    let keep_root = |r: usize| r == largest || volume[r].abs() >= min_volume;
+    if (0..n).all(|r| n_triangles[r] == 0 || keep_root(r)) {
+        return (positions, triangles);
+    }
+    let roots: Vec<usize> = (0..n as u32).map(|v| find(&mut parent, v) as usize).collect();
+    let mut new_index = vec![u32::MAX; n];
+    let mut kept = Vec::with_capacity(n);
+    for v in 0..n {
+        if keep_root(roots[v]) {
+            new_index[v] = kept.len() as u32;
+            kept.push(positions[v]);
+        }
+    }
+    let triangles = triangles.into_iter().filter(|t| keep_root(roots[t[0] as usize])).map(|t| t.map(|i| new_index[i as usize])).collect();
+    (kept, triangles)
+}
+
 /// Where `iso` crosses the grid edge `n0 → n1` (`n1 = n0 + e_axis`), as a fraction of the edge.
 ///
 /// Linear interpolation of the two end values is exact for the trilinear field but places
@@ -913,6 +964,22 @@ mod tests {
         assert!((m[0] - m[3]).abs() < 1e-12 && (m[1] - m[2]).abs() < 1e-12);
         assert!((d[0] + d[3]).abs() < 1e-12 && (d[1] + d[2]).abs() < 1e-12);
         assert!(d[2] < 0.0 && d[1] > 0.0);
+    }
+
+    #[test]
+    fn components_below_the_volume_threshold_are_dropped() {
+        // A unit tetrahedron (volume 1/6) and a tiny one (volume 1/6000), both CCW outside.
+        let tet = |o: f32, s: f32| -> Vec<[f32; 3]> { vec![[o, 0.0, 0.0], [o + s, 0.0, 0.0], [o, s, 0.0], [o, 0.0, s]] };
+        let mut positions = tet(0.0, 1.0);
+        positions.extend(tet(5.0, 0.1));
+        let faces = |b: u32| vec![[b, b + 2, b + 1], [b, b + 1, b + 3], [b, b + 3, b + 2], [b + 1, b + 2, b + 3]];
+        let mut triangles = faces(0);
+        triangles.extend(faces(4));
+        let (p, t) = drop_subcell_components(positions.clone(), triangles.clone(), 1e-3);
+        assert_eq!((p.len(), t.len()), (4, 4));
+        assert!(t.iter().flatten().all(|&i| i < 4));
+        let (p, t) = drop_subcell_components(positions, triangles, 1e-5);
+        assert_eq!((p.len(), t.len()), (8, 8), "both kept above the threshold");
     }
 
     #[test]

@@ -188,11 +188,20 @@ fn update_weights(
 ) -> f64 {
     chunked2(&mut weights.wu, &mut weights.wv, |range, wu_out, wv_out| {
         let mut energy = 0.0;
-        for ((wu_o, wv_o), i) in wu_out.iter_mut().zip(wv_out.iter_mut()).zip(range) {
-            let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
-            let zi = z[i];
-            let nzv = field.nz_vertical[i];
-            let nzh = field.nz_horizontal[i];
+        let r = range.clone();
+        let own = grid.up[r.clone()]
+            .iter()
+            .zip(&grid.down[r.clone()])
+            .zip(&grid.left[r.clone()])
+            .zip(&grid.right[r.clone()])
+            .zip(&z[r.clone()])
+            .zip(&field.nz_vertical[r.clone()])
+            .zip(&field.nz_horizontal[r.clone()])
+            .zip(&field.nx[r.clone()])
+            .zip(&field.ny[r]);
+        for ((wu_o, wv_o), ((((((((&u, &d), &l), &r), &zi), &nzv), &nzh), &nx), &ny)) in
+            wu_out.iter_mut().zip(wv_out.iter_mut()).zip(own)
+        {
             let a1 = if u != NO_PIXEL { nzv * (z[u as usize] - zi) } else { 0.0 };
             let a2 = if d != NO_PIXEL { nzv * (zi - z[d as usize]) } else { 0.0 };
             let a3 = if r != NO_PIXEL { nzh * (z[r as usize] - zi) } else { 0.0 };
@@ -207,7 +216,6 @@ fn update_weights(
                     wv = 0.5;
                 }
             }
-            let (nx, ny) = (field.nx[i], field.ny[i]);
             let (r1, r2, r3, r4) = (a1 + nx, a2 + nx, a3 + ny, a4 + ny);
             energy += wu * r1 * r1 + (1.0 - wu) * r2 * r2 + wv * r3 * r3 + (1.0 - wv) * r4 * r4;
             *wu_o = wu;

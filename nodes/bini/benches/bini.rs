@@ -130,7 +130,10 @@ fn dbini_synthetic_512_jacobi() -> Vec<f64> {
 #[divan::bench(sample_count = 3)]
 fn bini_synthetic_512_front_and_back_multigrid() -> (Vec<f64>, Vec<f64>) {
     let s = synthetic();
-    let settings = IrlsSettings { k: 4.0, ..IrlsSettings::default() };
+    // BiNI on each side alone, with the dbini node's solver settings (the Table 3 comparison).
+    let node = econ_bini::DbiniParams::default();
+    let settings =
+        IrlsSettings { k: node.k, cg_tol: node.cg_tol, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() };
     let run = |n: &[[f64; 3]]| {
         let field = NormalField::from_world(&s.grid, n, Projection::Orthographic).unwrap();
         bini(&s.grid, &field, None, &settings, &mut |_, _, _| Ok(())).unwrap().z

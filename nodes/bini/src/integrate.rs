@@ -249,8 +249,9 @@ fn assemble_side(
     let op_weight = &mut op.weight[offset..offset + n];
     let rhs = &mut rhs[offset..offset + n];
     chunked2(op_weight, rhs, |range, w_out, rhs_out| {
-        for ((w, b), i) in w_out.iter_mut().zip(rhs_out.iter_mut()).zip(range) {
-            let (u, d, l, r) = (grid.up[i], grid.down[i], grid.left[i], grid.right[i]);
+        let rg = range.clone();
+        let links = grid.up[rg.clone()].iter().zip(&grid.down[rg.clone()]).zip(&grid.left[rg.clone()]).zip(&grid.right[rg]);
+        for (((w, b), i), (((&u, &d), &l), &r)) in w_out.iter_mut().zip(rhs_out.iter_mut()).zip(range).zip(links) {
             let mut acc = 0.0;
             let (mut w_up, mut w_down, mut w_left, mut w_right) = (0.0, 0.0, 0.0, 0.0);
             if u != NO_PIXEL {

@@ -2,7 +2,8 @@
 //! distances against a ground-truth mesh: `cargo run --release -p econ-poisson --example
 //! evaluate -- POINTS.ply GT.ply DEPTH [DIAG] [OUT.ply] [key=value ...]`; the `key=value`
 //! arguments override settings (`iterations`, `point_weight`, `samples_per_node`, `scale`,
-//! `full_depth`).
+//! `full_depth`), `mesh=PATH` scores that mesh instead of reconstructing, and `regions=1`
+//! splits the GT→output mean by region of the human.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -25,6 +26,7 @@ fn main() {
     let diag: f64 = args.get(4).map(|s| s.parse().expect("diag")).unwrap_or(1.9848);
     let mut settings = PoissonSettings { depth, ..PoissonSettings::default() };
     let mut given_mesh = None;
+    let mut regions = false;
     for o in &overrides {
         let (key, value) = o.split_once('=').expect("key=value");
         match key {
@@ -33,6 +35,8 @@ fn main() {
             "samples_per_node" => settings.samples_per_node = value.parse().expect("samples_per_node"),
             "scale" => settings.scale = value.parse().expect("scale"),
             "full_depth" => settings.full_depth = value.parse().expect("full_depth"),
+            // GT→output means per body region (feet, hands, head, arms, body) of the human.
+            "regions" => regions = value == "1",
             // Evaluate this mesh (e.g. another tool's output) instead of reconstructing.
             "mesh" => given_mesh = Some(econ_io::read_ply(Path::new(value)).expect("mesh")),
             other => panic!("unknown setting {other}"),
@@ -62,7 +66,7 @@ fn main() {
     let t1 = Instant::now();
     let out_to_gt: f64 = out_samples.iter().map(|&p| gt_grid.distance(p)).sum::<f64>() / out_samples.len() as f64;
     let gt_to_out: f64 = gt_samples.iter().map(|&p| out_grid.distance(p)).sum::<f64>() / gt_samples.len() as f64;
-    if std::env::var("REGIONS").is_ok() {
+    if regions {
         let region = |p: [f64; 3]| -> usize {
             if p[1] < -0.72 { 0 } else if p[0].abs() > 0.38 { 1 } else if p[1] > 0.62 { 2 } else if p[0].abs() > 0.2 && p[1] > 0.1 { 3 } else { 4 }
         };

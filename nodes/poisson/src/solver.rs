@@ -493,6 +493,19 @@ pub fn reconstruct(
             field[s] += x[s];
         }
         drop(x);
+        if li == 0 && settings.point_weight == 0.0 {
+            // Unscreened, the Neumann system fixes χ only up to a constant (the coarse CG picks
+            // one at random); finer levels cannot change it. Shift the samples' mean to 0 so
+            // that the iso-surface lies inside the tracked band.
+            let mut sum = 0.0f64;
+            for ((s, w), &a) in points.slots.iter().zip(&points.weights).zip(&areas) {
+                sum += a * (0..8).map(|k| (w[k] * field[s[k] as usize]) as f64).sum::<f64>();
+            }
+            let mean = (sum / total_area) as f32;
+            for f in field.iter_mut().filter(|f| f.is_finite()) {
+                *f -= mean;
+            }
+        }
 
         if li + 1 < n_levels {
             candidates = scan_cells(&layout, &field, |min, max| min <= iso_band && max >= -iso_band);

@@ -145,3 +145,18 @@ fn poisson_node_runs_through_the_registry() {
     let err = node.run(&ctx, params.as_ref(), &no_normals).err().unwrap();
     assert!(err.to_string().contains("normals"), "{err}");
 }
+
+#[test]
+fn unscreened_reconstruction_finds_its_iso_surface() {
+    // point_weight 0: the Neumann system leaves χ's constant free; the surface must still be
+    // found. (In a tight cube the unscreened field also crosses the iso-value near the cube's
+    // faces, so the cube is made roomy here.)
+    let (p, n) = sphere_points(20_000, 13);
+    let settings = PoissonSettings { depth: 7, point_weight: 0.0, scale: 2.0, ..PoissonSettings::default() };
+    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+    let topo = common::topology(v.len(), &t);
+    assert_closed_manifold_oriented(&topo);
+    assert_eq!((topo.n_components, topo.euler), (1, 2));
+    let vol = common::volume(&v, &t);
+    assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
+}

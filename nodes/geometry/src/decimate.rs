@@ -113,18 +113,24 @@ struct Decimator {
     stamp: Vec<u32>,
     frozen: Vec<bool>,
     heap: BinaryHeap<Candidate>,
+    /// Scratch one-rings of the edge being collapsed.
+    ring_u: Vec<u32>,
+    ring_v: Vec<u32>,
 }
 
 impl Decimator {
     fn neighbours(&self, v: u32) -> Vec<u32> {
-        let mut out: Vec<u32> = self.faces_of_vertex[v as usize]
-            .iter()
-            .flat_map(|&f| self.faces[f as usize])
-            .filter(|&w| w != v)
-            .collect();
+        let mut out = Vec::new();
+        self.neighbours_into(v, &mut out);
+        out
+    }
+
+    /// The one-ring of `v`, sorted, into `out` (reused to spare the allocation).
+    fn neighbours_into(&self, v: u32, out: &mut Vec<u32>) {
+        out.clear();
+        out.extend(self.faces_of_vertex[v as usize].iter().flat_map(|&f| self.faces[f as usize]).filter(|&w| w != v));
         out.sort_unstable();
         out.dedup();
-        out
     }
 
     /// Best position and cost of collapsing edge (u, v).
@@ -162,16 +168,31 @@ impl Decimator {
     /// Tries to collapse v into u; returns the number of faces removed. With `requeue`, the
     /// edges at u go back on the heap with their new costs.
     fn collapse(&mut self, u: u32, v: u32, requeue: bool) -> usize {
-        let shared: Vec<u32> = self.faces_of_vertex[u as usize]
-            .iter()
-            .copied()
-            .filter(|&f| self.faces[f as usize].contains(&v))
-            .collect();
-        if shared.len() != 2 {
+        let mut shared = [0u32; 2];
+        let mut n_shared = 0;
+        for &f in &self.faces_of_vertex[u as usize] {
+            if self.faces[f as usize].contains(&v) {
+                if n_shared == 2 {
+                    return 0;
+                }
+                shared[n_shared] = f;
+                n_shared += 1;
+            }
+        }
+        if n_shared != 2 {
             return 0;
         }
         // Link condition: the common neighbours are exactly the two opposite vertices.
-        let (nu, nv) = (self.neighbours(u), self.neighbours(v));
+        let (mut nu, mut nv) = (std::mem::take(&mut self.ring_u), std::mem::take(&mut self.ring_v));
+        self.neighbours_into(u, &mut nu);
+        self.neighbours_into(v, &mut nv);
+        let removed = self.collapse_checked(u, v, &shared, &nu, &nv, requeue);
+        (self.ring_u, self.ring_v) = (nu, nv);
+        removed
+    }
+
+    /// The rest of [`Decimator::collapse`] once the shared faces and the one-rings are known.
+    fn collapse_checked(&mut self, u: u32, v: u32, shared: &[u32; 2], nu: &[u32], nv: &[u32], requeue: bool) -> usize {
         let n_common = nu.iter().filter(|w| nv.binary_search(w).is_ok()).count();
         if n_common != 2 || nu.len() <= 3 || nv.len() <= 3 {
             return 0;
@@ -194,7 +215,7 @@ impl Decimator {
                 }
             }
         }
-        for &f in &shared {
+        for &f in shared {
             self.face_alive[f as usize] = false;
         }
         let moved: Vec<u32> = std::mem::take(&mut self.faces_of_vertex[v as usize]);
@@ -211,7 +232,7 @@ impl Decimator {
         }
         let alive = &self.face_alive;
         self.faces_of_vertex[u as usize].retain(|&f| alive[f as usize]);
-        for w in nv.iter().chain(&nu) {
+        for w in nv.iter().chain(nu) {
             let alive = &self.face_alive;
             self.faces_of_vertex[*w as usize].retain(|&f| alive[f as usize]);
         }
@@ -233,8 +254,18 @@ impl Decimator {
 /// Below this many faces over the target, the greedy heap finishes on its own.
 const BATCH_MIN_EXCESS: usize = 20_000;
 
-/// The distinct edges (a < b) of the alive faces, sorted.
-fn alive_edges(faces: &[[u32; 3]], face_alive: &[bool]) -> Vec<(u32, u32)> {
+/// The distinct edges (a < b) of the alive faces. On a consistently oriented closed manifold
+/// every edge is the a → b side of exactly one face, so taking those lists each once with no
+/// sort (collapses keep the orientation); otherwise they are sorted and deduplicated.
+fn alive_edges(faces: &[[u32; 3]], face_alive: &[bool], oriented: bool) -> Vec<(u32, u32)> {
+    if oriented {
+        return faces
+            .par_iter()
+            .zip(face_alive)
+            .filter(|(_, alive)| **alive)
+            .flat_map_iter(|(t, _)| (0..3).map(move |k| (t[k], t[(k + 1) % 3])).filter(|(a, b)| a < b))
+            .collect();
+    }
     let mut edges: Vec<(u32, u32)> = faces
         .iter()
         .zip(face_alive)
@@ -289,6 +320,19 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
         }
     }
     edges.sort_unstable();
+    // Consistently oriented and closed: every directed edge a → b occurs exactly once and its
+    // reverse once too.
+    let oriented = {
+        let mut directed: Vec<(u32, u32)> = mesh
+            .triangles
+            .iter()
+            .zip(&face_alive)
+            .filter(|(_, alive)| **alive)
+            .flat_map(|(t, _)| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+            .collect();
+        directed.par_sort_unstable();
+        directed.windows(2).all(|w| w[0] != w[1]) && directed.iter().all(|&(a, b)| directed.binary_search(&(b, a)).is_ok())
+    };
     let mut frozen = vec![false; n];
     let mut unique_edges = Vec::with_capacity(edges.len() / 2);
     let mut i = 0;
@@ -313,6 +357,8 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
         stamp: vec![0; n],
         frozen,
         heap: BinaryHeap::with_capacity(unique_edges.len()),
+        ring_u: Vec::new(),
+        ring_v: Vec::new(),
     };
     let mut n_faces = d.face_alive.iter().filter(|a| **a).count();
     // Phase 1, while far from the target: passes over all edges sorted by cost (costs in
@@ -364,7 +410,7 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
         if n_faces == n_before {
             break;
         }
-        edges = alive_edges(&d.faces, &d.face_alive);
+        edges = alive_edges(&d.faces, &d.face_alive, oriented);
     }
     for (a, b) in edges {
         d.push(a, b);

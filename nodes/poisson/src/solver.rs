@@ -275,24 +275,38 @@ pub fn reconstruct(
     estimate_memory(point_blocks(&units, depth).len(), settings)?;
     let sample_weight = |i: usize| weights.map(|w| w[i] as f64).unwrap_or(1.0);
 
-    // Density at the kernel level: points per cell area around each sample.
+    // Density at the kernel level: points per cell area around each sample, from quadratic
+    // B-spline splats of the samples evaluated with the same splines.
     let kernel_level = depth.saturating_sub(2).max(1);
-    let kernel_layout = layout_from(kernel_level, point_blocks(&units, kernel_level));
-    let kernel_points = level_points(&units, &kernel_layout);
+    let kernel_layout = layout_from(kernel_level, cell_point_blocks(&units, kernel_level));
+    let kernel_w: Vec<([i32; 3], [[f32; 3]; 3])> = units.iter().map(|&u| quadratic_weights(u, kernel_level)).collect();
     let mut counts = vec![0.0f32; kernel_layout.n_slots()];
-    for (i, (s, w)) in kernel_points.slots.iter().zip(&kernel_points.weights).enumerate() {
-        for k in 0..8 {
-            counts[s[k] as usize] += w[k] * sample_weight(i) as f32;
+    let for_cells = |first: [i32; 3], w: &[[f32; 3]; 3], f: &mut dyn FnMut(usize, f32)| {
+        for z in 0..3 {
+            for y in 0..3 {
+                for x in 0..3 {
+                    if let Some(s) = kernel_layout.slot([first[0] + x as i32, first[1] + y as i32, first[2] + z as i32]) {
+                        f(s, w[0][x] * w[1][y] * w[2][z]);
+                    }
+                }
+            }
         }
+    };
+    for (i, (first, w)) in kernel_w.iter().enumerate() {
+        let sw = sample_weight(i) as f32;
+        for_cells(*first, w, &mut |s, wk| counts[s] += wk * sw);
     }
     let h_kernel = 1.0 / (1u64 << kernel_level) as f64;
+    // For a plane crossing the grid the interpolated count is on average ∫ b² = 11/20 of the
+    // samples per cell area (b the 1-D quadratic B-spline).
+    let norm = 20.0 / 11.0;
     let mut areas = vec![0f64; n_points];
     let mut splat_depths = vec![0f64; n_points];
     for i in 0..n_points {
-        let (s, w) = (&kernel_points.slots[i], &kernel_points.weights[i]);
-        // Interpolated count ≈ (2/3) × samples per cell area for a surface crossing the grid.
-        let per_cell = 1.5 * (0..8).map(|k| (w[k] * counts[s[k] as usize]) as f64).sum::<f64>();
-        let per_cell = per_cell.max(1e-6);
+        let (first, w) = &kernel_w[i];
+        let mut acc = 0.0f64;
+        for_cells(*first, w, &mut |s, wk| acc += (wk * counts[s]) as f64);
+        let per_cell = (norm * acc).max(1e-6);
         areas[i] = sample_weight(i) * h_kernel * h_kernel / per_cell;
         let d = kernel_level as f64 + (per_cell / settings.samples_per_node).log(4.0);
         splat_depths[i] = d.clamp(l0 as f64, depth as f64);

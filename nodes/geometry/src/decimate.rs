@@ -309,43 +309,36 @@ pub fn decimate(mesh: &Mesh, target_faces: usize) -> Result<Mesh, GeometryError>
             }
         }
     }
-    // Boundary and non-manifold edges freeze their vertices.
-    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(mesh.triangles.len() * 3);
+    // Boundary and non-manifold edges freeze their vertices. Each edge is listed with its
+    // direction in the face (a < b or not): closed and consistently oriented means every edge
+    // occurs exactly twice, once each way.
+    let mut edges: Vec<(u32, u32, bool)> = Vec::with_capacity(mesh.triangles.len() * 3);
     for (f, t) in mesh.triangles.iter().enumerate() {
         if face_alive[f] {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
-                edges.push((a.min(b), a.max(b)));
+                edges.push((a.min(b), a.max(b), a < b));
             }
         }
     }
-    edges.sort_unstable();
-    // Consistently oriented and closed: every directed edge a → b occurs exactly once and its
-    // reverse once too.
-    let oriented = {
-        let mut directed: Vec<(u32, u32)> = mesh
-            .triangles
-            .iter()
-            .zip(&face_alive)
-            .filter(|(_, alive)| **alive)
-            .flat_map(|(t, _)| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
-            .collect();
-        directed.par_sort_unstable();
-        directed.windows(2).all(|w| w[0] != w[1]) && directed.iter().all(|&(a, b)| directed.binary_search(&(b, a)).is_ok())
-    };
+    edges.par_sort_unstable();
     let mut frozen = vec![false; n];
+    let mut oriented = true;
     let mut unique_edges = Vec::with_capacity(edges.len() / 2);
     let mut i = 0;
     while i < edges.len() {
         let mut j = i;
-        while j < edges.len() && edges[j] == edges[i] {
+        while j < edges.len() && (edges[j].0, edges[j].1) == (edges[i].0, edges[i].1) {
             j += 1;
         }
         if j - i != 2 {
             frozen[edges[i].0 as usize] = true;
             frozen[edges[i].1 as usize] = true;
+            oriented = false;
+        } else if edges[i].2 == edges[i + 1].2 {
+            oriented = false;
         }
-        unique_edges.push(edges[i]);
+        unique_edges.push((edges[i].0, edges[i].1));
         i = j;
     }
     let mut d = Decimator {

@@ -93,13 +93,11 @@ fn human_holes_at_depth_8_are_filled_smoothly() {
     check(&r);
 }
 
-/// The depths ECON uses; slow in the test profile (`cargo test -p econ-poisson -- --ignored`).
+/// Depth 9, as the default ECON_EX graph (depth 10 is measured by `examples/evaluate`: too
+/// slow for the test suite).
 #[test]
-#[ignore]
-fn human_holes_at_depths_9_and_10_are_filled_smoothly() {
-    for depth in [9, 10] {
-        let r = measure(depth);
-        eprintln!("depth {depth}: {r:#?}");
-        check(&r);
-    }
+fn human_holes_at_depth_9_are_filled_smoothly() {
+    let r = measure(9);
+    eprintln!("depth 9: {r:#?}");
+    check(&r);
 }

@@ -720,8 +720,10 @@ impl Multigrid {
             let (lo, hi) = self.scratch.split_at_mut(li + 1);
             let xc: &[f32] = &hi[0][1];
             let [b, x] = &mut lo[li];
-            let parent = &self.levels[li].parent_of_fine;
-            chunked(x, |range, out| {
+            // Only the red nodes take the correction: the post-smoothing starts with a black
+            // half-sweep, which overwrites every black value from its red neighbours.
+            let parent = &self.levels[li].parent_of_fine[..op.n_red];
+            chunked(&mut x[..op.n_red], |range, out| {
                 for (o, &p) in out.iter_mut().zip(&parent[range]) {
                     *o += COARSE_CORRECTION_WEIGHT * xc[p as usize];
                 }

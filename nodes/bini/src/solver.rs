@@ -639,24 +639,13 @@ impl Multigrid {
             let n = l.op.n();
             scratch.push([vec![0.0; n], vec![0.0; n]]);
         }
-        let mut mg = Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 };
-        mg.update(fine64);
-        mg
+        Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 }
     }
 
     /// Copies the fine operator in and recomputes every coarse one (Galerkin `PᵀAP`).
-    fn update(&mut self, fine64: &Level<f64>) {
-        let fine = &mut self.fine;
-        fine.weight.par_iter_mut().zip(&fine64.weight).with_min_len(CHUNK).for_each(|(w, w64)| {
-            *w = w64.map(|v| v as f32);
-        });
-        for (s, &s64) in fine.shift.iter_mut().zip(&fine64.shift) {
-            *s = s64 as f32;
-        }
-        for (p, p64) in fine.partners.iter_mut().zip(&fine64.partners) {
-            p.weight = p64.weight as f32;
-        }
-        fine.update_diag();
+    /// Recomputes every coarse operator (Galerkin `PᵀAP`) after the fine one (`self.fine`,
+    /// filled by [`CgSolver::copy_weights`]) changed.
+    fn update_coarse(&mut self) {
         for li in 0..self.levels.len() {
             let (finer_levels, rest) = self.levels.split_at_mut(li);
             let finer: &Level<f32> = if li == 0 { &self.fine } else { &finer_levels[li - 1].op };
@@ -811,43 +800,74 @@ impl CgSolver {
             p: vec![0.0; n],
             q: vec![0.0; n],
         };
-        solver.copy_weights(op);
         if preconditioner == Preconditioner::Multigrid {
             solver.multigrid = Some(Multigrid::new(&solver.fine, &solver_coords));
         }
+        solver.update(op);
         solver
     }
 
-    /// Copies the assembly operator's weights into the solver's numbering.
+    /// Copies the assembly operator's weights into the solver's numbering, with the diagonal,
+    /// in one pass: into the f64 operator and, for the multigrid, its f32 fine level (else the
+    /// Jacobi inverse diagonal).
     fn copy_weights(&mut self, op: &Laplacian) {
-        let fine = &mut self.fine;
         let order = &self.order;
-        chunked2(&mut fine.weight, &mut fine.shift, |range, w_out, s_out| {
-            for ((w, s), &i) in w_out.iter_mut().zip(s_out.iter_mut()).zip(&order[range]) {
-                let a = &op.weight[i as usize];
-                *w = [a[SLOT_UP], a[SLOT_DOWN], a[SLOT_LEFT], a[SLOT_RIGHT]];
-                *s = op.shift[i as usize];
+        let fine = &mut self.fine;
+        // One node: its grid weights, shift and diagonal (the partner weight counts in it).
+        let row = |k: usize| {
+            let i = order[k] as usize;
+            let a = &op.weight[i];
+            let shift = op.shift[i];
+            let diag = shift + a[SLOT_UP] + a[SLOT_DOWN] + a[SLOT_LEFT] + a[SLOT_RIGHT] + a[SLOT_PARTNER];
+            ([a[SLOT_UP], a[SLOT_DOWN], a[SLOT_LEFT], a[SLOT_RIGHT]], shift, diag)
+        };
+        let chunks64 = (fine.weight.par_chunks_mut(CHUNK), fine.shift.par_chunks_mut(CHUNK), fine.diag.par_chunks_mut(CHUNK));
+        match &mut self.multigrid {
+            Some(mg) => {
+                let f = &mut mg.fine;
+                let chunks32 = (
+                    f.weight.par_chunks_mut(CHUNK),
+                    f.shift.par_chunks_mut(CHUNK),
+                    f.diag.par_chunks_mut(CHUNK),
+                    f.inv_diag.par_chunks_mut(CHUNK),
+                );
+                (chunks64.0, chunks64.1, chunks64.2, chunks32.0, chunks32.1, chunks32.2, chunks32.3)
+                    .into_par_iter()
+                    .enumerate()
+                    .for_each(|(c, (w, s, d, w32, s32, d32, inv32))| {
+                        for j in 0..w.len() {
+                            let (weights, shift, diag) = row(c * CHUNK + j);
+                            (w[j], s[j], d[j]) = (weights, shift, diag);
+                            (w32[j], s32[j], d32[j]) = (weights.map(|v| v as f32), shift as f32, diag as f32);
+                            inv32[j] = if diag > 0.0 { (1.0 / diag) as f32 } else { 0.0 };
+                        }
+                    });
+                for &(i, e) in &self.partner_entry {
+                    f.partners[e as usize].weight = op.weight[i as usize][SLOT_PARTNER] as f32;
+                }
             }
-            0.0
-        });
+            None => {
+                (chunks64.0, chunks64.1, chunks64.2, self.jacobi_inv.par_chunks_mut(CHUNK)).into_par_iter().enumerate().for_each(
+                    |(c, (w, s, d, jinv))| {
+                        for j in 0..w.len() {
+                            let (weights, shift, diag) = row(c * CHUNK + j);
+                            (w[j], s[j], d[j]) = (weights, shift, diag);
+                            jinv[j] = 1.0 / diag.max(1e-5);
+                        }
+                    },
+                );
+            }
+        }
         for &(i, e) in &self.partner_entry {
             fine.partners[e as usize].weight = op.weight[i as usize][SLOT_PARTNER];
         }
-        fine.update_diag();
-        let diag = &fine.diag;
-        chunked(&mut self.jacobi_inv, |range, out| {
-            for (j, &d) in out.iter_mut().zip(&diag[range]) {
-                *j = 1.0 / d.max(1e-5);
-            }
-            0.0
-        });
     }
 
     /// Call after the operator's weights changed.
     pub fn update(&mut self, op: &Laplacian) {
         self.copy_weights(op);
         if let Some(mg) = &mut self.multigrid {
-            mg.update(&self.fine);
+            mg.update_coarse();
         }
     }
 

@@ -40,12 +40,13 @@ fn main() {
         let fg = PixelGrid::new(w, h, &mask);
         let f = NormalField::from_world(&fg, &front, Projection::Orthographic).unwrap();
         let b = NormalField::from_world(&fg, &back, Projection::Orthographic).unwrap();
+        let setup_secs = t.elapsed().as_secs_f64();
         let node = econ_bini::DbiniParams::default();
-    let settings = IrlsSettings { k: node.k, cg_tol: node.cg_tol, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() };
+        let settings = IrlsSettings { k: node.k, cg_tol: node.cg_tol, preconditioner: Preconditioner::Multigrid, ..IrlsSettings::default() };
         let r = dbini(&fg, &f, &b, &prior_front, &prior_back, &DbiniWeights::default(), &settings, &mut |_, _, _| Ok(()))
             .unwrap();
         println!(
-            "wall {:.3} s, cpu {:.2} s, {} IRLS, {} CG",
+            "wall {:.3} s (grid and normals {setup_secs:.3} s), cpu {:.2} s, {} IRLS, {} CG",
             t.elapsed().as_secs_f64(),
             cpu_secs() - c,
             r.iterations(),

@@ -605,9 +605,14 @@ const COARSEST_MAX_NODES: usize = 160;
 /// smooth errors (the coarse functions are blocky), and scaling the correction is the classic
 /// remedy (Braess 1995; Vaněk's over-correction). The V-cycle stays symmetric positive definite
 /// for any positive weight. Measured on the 512² d-BiNI case (CG steps over all IRLS iterations
-/// at cg_tol 3e-3): 1.0 → 127, 1.3 → 100, 1.5 → 88, 1.6 → 88, 1.7 → 84, 1.8 → 90, 2.0 → 110,
-/// 2.5 → 181.
+/// at cg_tol 3e-3): with one sweep 1.0 → 127, 1.3 → 100, 1.5 → 88, 1.6 → 88, 1.7 → 84,
+/// 1.8 → 90, 2.0 → 110, 2.5 → 181; with two sweeps 1.3 → 66, 1.6 → 56, 1.9 → 62.
 const COARSE_CORRECTION_WEIGHT: f32 = 1.6;
+
+/// Red-black sweeps before and after the coarse correction on every level. Measured on the 512²
+/// d-BiNI case (cg_tol 3e-3, the correction weight above): 1 → 87 CG steps, 2 → 56, 3 → 49;
+/// with the IRLS work around the solves, 2 and 3 run equally fast and 25–35 % faster than 1.
+const SMOOTHING_SWEEPS: usize = 2;
 const MAX_LEVELS: usize = 24;
 
 impl Multigrid {
@@ -639,7 +644,7 @@ impl Multigrid {
             let n = l.op.n();
             scratch.push([vec![0.0; n], vec![0.0; n]]);
         }
-        Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: 1 }
+        Multigrid { fine, levels, coarsest: DenseFactor::default(), scratch, smoothing_sweeps: SMOOTHING_SWEEPS }
     }
 
     /// Copies the fine operator in and recomputes every coarse one (Galerkin `PᵀAP`).

@@ -201,7 +201,8 @@ pub struct BiniNode;
 
 impl Node for BiniNode {
     const KIND: &'static str = "bini";
-    const VERSION: u32 = 1;
+    // 2: red-black solver (checkerboard pixel numbering, f32 multigrid with over-correction).
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Bilateral normal integration (BiNI, Cao et al. 2022): a depth map and 2.5D mesh from one \
         normal map, orthographic or perspective (log-depth, depth up to scale), optionally fused with a depth prior.";
     type Params = BiniParams;
@@ -378,7 +379,8 @@ pub struct DbiniNode;
 
 impl Node for DbiniNode {
     const KIND: &'static str = "dbini";
-    const VERSION: u32 = 1;
+    // 2: red-black solver (f32 multigrid, two sweeps, over-correction), cg_tol default 3e-3.
+    const VERSION: u32 = 2;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \
         and the two 2.5D meshes.";

@@ -8,7 +8,7 @@ mod support;
 
 use std::sync::OnceLock;
 
-use econ_bini::{DbiniWeights, DepthPrior, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini};
+use econ_bini::{DbiniWeights, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini};
 
 fn main() {
     divan::main();
@@ -59,39 +59,9 @@ fn bini_diligent_jacobi(object: &str) -> Vec<f64> {
     run_diligent(diligent(object), Preconditioner::Jacobi)
 }
 
-struct Synthetic {
-    mask: Vec<bool>,
-    grid: PixelGrid,
-    front: Vec<[f64; 3]>,
-    back: Vec<[f64; 3]>,
-    prior_front: DepthPrior,
-    prior_back: DepthPrior,
-}
-
-fn synthetic() -> &'static Synthetic {
-    static CASE: OnceLock<Synthetic> = OnceLock::new();
-    CASE.get_or_init(|| {
-        let dir = support::data_dir().join("dbini_synthetic");
-        let mask = support::read_mask_png(&dir.join("mask.png"));
-        let depth_mask = support::read_mask_png(&dir.join("depth_mask.png"));
-        let (w, h, nf) = support::read_normal_png(&dir.join("normal_front.png"));
-        let (_, _, nb) = support::read_normal_png(&dir.join("normal_back.png"));
-        let grid = PixelGrid::new(w, h, &mask);
-        let prior = |name: &str| {
-            let (_, d) = support::read_npy(&dir.join(name));
-            let valid = grid.gather(&depth_mask);
-            let value = grid.gather(&d).iter().zip(&valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect();
-            DepthPrior { value, valid }
-        };
-        Synthetic {
-            front: grid.gather(&nf),
-            back: grid.gather(&nb),
-            prior_front: prior("depth_front_prior.npy"),
-            prior_back: prior("depth_back_prior.npy"),
-            grid,
-            mask,
-        }
-    })
+fn synthetic() -> &'static support::DbiniCase {
+    static CASE: OnceLock<support::DbiniCase> = OnceLock::new();
+    CASE.get_or_init(support::dbini_case)
 }
 
 fn run_dbini(preconditioner: Preconditioner) -> Vec<f64> {

@@ -9,7 +9,7 @@ mod support;
 
 use std::time::Instant;
 
-use econ_bini::{DbiniWeights, DepthPrior, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, dbini};
+use econ_bini::{DbiniWeights, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, dbini};
 
 /// User + system CPU seconds of this process so far.
 fn cpu_secs() -> f64 {
@@ -20,20 +20,8 @@ fn cpu_secs() -> f64 {
 }
 
 fn main() {
-    let dir = support::data_dir().join("dbini_synthetic");
-    let mask = support::read_mask_png(&dir.join("mask.png"));
-    let depth_mask = support::read_mask_png(&dir.join("depth_mask.png"));
-    let (w, h, nf) = support::read_normal_png(&dir.join("normal_front.png"));
-    let (_, _, nb) = support::read_normal_png(&dir.join("normal_back.png"));
-    let grid = PixelGrid::new(w, h, &mask);
-    let prior = |name: &str| {
-        let (_, d) = support::read_npy(&dir.join(name));
-        let valid = grid.gather(&depth_mask);
-        let value = grid.gather(&d).iter().zip(&valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect();
-        DepthPrior { value, valid }
-    };
-    let (prior_front, prior_back) = (prior("depth_front_prior.npy"), prior("depth_back_prior.npy"));
-    let (front, back) = (grid.gather(&nf), grid.gather(&nb));
+    let support::DbiniCase { mask, grid, front, back, prior_front, prior_back } = support::dbini_case();
+    let (w, h) = (grid.width, grid.height);
     let runs: usize = std::env::var("ECON_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
     for _ in 0..runs {
         let (t, c) = (Instant::now(), cpu_secs());

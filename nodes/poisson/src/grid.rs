@@ -121,37 +121,29 @@ pub(crate) fn local_index(l: [i32; 3]) -> usize {
     (l[0] + BLOCK * l[1] + BLOCK * BLOCK * l[2]) as usize
 }
 
-/// Blocks of `layout` plus those needed to hold the one-node dilation of the nodes where
-/// `keep` holds.
-pub(crate) fn dilated_blocks(layout: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
-    let mut out = Vec::new();
-    for (bi, b) in layout.blocks.iter().enumerate() {
-        let mut lo = [false; 3];
-        let mut hi = [false; 3];
-        let mut any = false;
-        for l in 0..BLOCK_NODES {
-            if keep(bi * BLOCK_NODES + l) {
-                any = true;
-                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
-                for a in 0..3 {
-                    lo[a] |= c[a] == 0;
-                    hi[a] |= c[a] == BLOCK - 1;
-                }
-            }
-        }
-        if !any {
-            continue;
-        }
-        let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 1 } else { 0 });
-        for dz in range(2) {
-            for dy in range(1) {
-                for dx in range(0) {
-                    out.push([b[0] + dx, b[1] + dy, b[2] + dz]);
-                }
+/// Whether block `bi` has a slot where `keep` holds, and if so, per axis, whether such a slot
+/// lies within `lo_reach` slots of its low face and within `hi_reach` of its high face.
+fn kept_near_faces(bi: usize, keep: &impl Fn(usize) -> bool, lo_reach: i32, hi_reach: i32) -> Option<([bool; 3], [bool; 3])> {
+    let mut lo = [false; 3];
+    let mut hi = [false; 3];
+    let mut any = false;
+    for l in 0..BLOCK_NODES {
+        if keep(bi * BLOCK_NODES + l) {
+            any = true;
+            let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
+            for a in 0..3 {
+                lo[a] |= c[a] < lo_reach;
+                hi[a] |= c[a] > BLOCK - 1 - hi_reach;
             }
         }
     }
-    out
+    any.then_some((lo, hi))
+}
+
+/// Blocks of `layout` plus those needed to hold the one-node dilation of the nodes where
+/// `keep` holds.
+pub(crate) fn dilated_blocks(layout: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
+    reach_blocks(layout, keep, 1, 1)
 }
 
 /// Coarse-level blocks that receive the restriction of a fine level's nodes where `keep` holds.
@@ -249,22 +241,7 @@ pub(crate) fn layout_from(level: u32, blocks: impl IntoIterator<Item = [i32; 3]>
 pub(crate) fn reach_blocks(layout: &Layout, keep: impl Fn(usize) -> bool, lo_reach: i32, hi_reach: i32) -> Vec<[i32; 3]> {
     let mut out = Vec::new();
     for (bi, b) in layout.blocks.iter().enumerate() {
-        let mut lo = [false; 3];
-        let mut hi = [false; 3];
-        let mut any = false;
-        for l in 0..BLOCK_NODES {
-            if keep(bi * BLOCK_NODES + l) {
-                any = true;
-                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
-                for a in 0..3 {
-                    lo[a] |= c[a] < lo_reach;
-                    hi[a] |= c[a] > BLOCK - 1 - hi_reach;
-                }
-            }
-        }
-        if !any {
-            continue;
-        }
+        let Some((lo, hi)) = kept_near_faces(bi, &keep, lo_reach, hi_reach) else { continue };
         let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 1 } else { 0 });
         for dz in range(2) {
             for dy in range(1) {
@@ -282,22 +259,7 @@ pub(crate) fn reach_blocks(layout: &Layout, keep: impl Fn(usize) -> bool, lo_rea
 pub(crate) fn child_cell_blocks(coarse: &Layout, keep: impl Fn(usize) -> bool) -> Vec<[i32; 3]> {
     let mut out = Vec::new();
     for (bi, b) in coarse.blocks.iter().enumerate() {
-        let mut lo = [false; 3];
-        let mut hi = [false; 3];
-        let mut any = false;
-        for l in 0..BLOCK_NODES {
-            if keep(bi * BLOCK_NODES + l) {
-                any = true;
-                let c = [(l & 7) as i32, ((l >> 3) & 7) as i32, (l >> 6) as i32];
-                for a in 0..3 {
-                    lo[a] |= c[a] == 0;
-                    hi[a] |= c[a] == BLOCK - 1;
-                }
-            }
-        }
-        if !any {
-            continue;
-        }
+        let Some((lo, hi)) = kept_near_faces(bi, &keep, 1, 1) else { continue };
         let range = |a: usize| (if lo[a] { -1 } else { 0 })..=(if hi[a] { 2 } else { 1 });
         for dz in range(2) {
             for dy in range(1) {

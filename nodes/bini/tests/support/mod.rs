@@ -86,3 +86,38 @@ fn decode_npy(bytes: &[u8]) -> (Vec<u64>, Vec<f64>) {
     }
     (shape, data)
 }
+
+/// The 512² d-BiNI case of ../shared/data/dbini_synthetic as the benchmark and the timing
+/// example use it: the mask, its grid, world-frame GT normals at the mask pixels and the
+/// coarse body priors (pixel units, valid where `depth_mask.png` is set).
+pub struct DbiniCase {
+    pub mask: Vec<bool>,
+    pub grid: econ_bini::PixelGrid,
+    pub front: Vec<[f64; 3]>,
+    pub back: Vec<[f64; 3]>,
+    pub prior_front: econ_bini::DepthPrior,
+    pub prior_back: econ_bini::DepthPrior,
+}
+
+pub fn dbini_case() -> DbiniCase {
+    let dir = data_dir().join("dbini_synthetic");
+    let mask = read_mask_png(&dir.join("mask.png"));
+    let depth_mask = read_mask_png(&dir.join("depth_mask.png"));
+    let (w, h, nf) = read_normal_png(&dir.join("normal_front.png"));
+    let (_, _, nb) = read_normal_png(&dir.join("normal_back.png"));
+    let grid = econ_bini::PixelGrid::new(w, h, &mask);
+    let prior = |name: &str| {
+        let (_, d) = read_npy(&dir.join(name));
+        let valid = grid.gather(&depth_mask);
+        let value = grid.gather(&d).iter().zip(&valid).map(|(&v, &ok)| if ok { v } else { 0.0 }).collect();
+        econ_bini::DepthPrior { value, valid }
+    };
+    DbiniCase {
+        front: grid.gather(&nf),
+        back: grid.gather(&nb),
+        prior_front: prior("depth_front_prior.npy"),
+        prior_back: prior("depth_back_prior.npy"),
+        grid,
+        mask,
+    }
+}

@@ -10,16 +10,16 @@
 //!
 //! The solver works on its own copy of the operator, a [`Level`], with the nodes renumbered
 //! *red-black*: colour `(row + col + layer) mod 2`, all red nodes first, then all black ones,
-//! each block in raster order. Every neighbour of a node (including its partner, which sits in
+//! each block layer by layer in raster order. Every neighbour of a node (including its partner, which sits in
 //! the other layer) has the other colour, so
 //! * a Gauss-Seidel half-sweep over one colour has no dependencies between its updates: it
-//!   vectorises, runs on several threads and has no loop-carried latency (the lexicographic
+//!   runs on several threads and has no loop-carried latency (the lexicographic
 //!   sweep this replaced spent most of its time waiting for the previous pixel's division);
 //! * neighbours are stored as indices into the *other* block, so the kernels read one block and
 //!   write the other with plain slices.
 //!
-//! Measured on the 512² d-BiNI case (this 2-core VM, `cargo bench -p econ-bini`, one quiet run):
-//! see the crate README's solver section for the before/after table.
+//! The crate README's solver section says what each step bought on the 512² d-BiNI case
+//! (`cargo bench -p econ-bini`, run beside the previous solver).
 //!
 //! Aggregating 2×2 pixel blocks keeps the grid structure on every coarse level (the directions of
 //! the fine edges are kept), and the Galerkin coarse operator `PᵀAP` (P piecewise constant) is

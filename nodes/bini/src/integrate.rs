@@ -254,27 +254,35 @@ fn assemble_side(
         for (((w, b), i), (((&u, &d), &l), &r)) in w_out.iter_mut().zip(rhs_out.iter_mut()).zip(range).zip(links) {
             let mut acc = 0.0;
             let (mut w_up, mut w_down, mut w_left, mut w_right) = (0.0, 0.0, 0.0, 0.0);
+            // An edge gathers one row of each end pixel; `a` are the rows' IRLS weights.
+            let edge = |a_i: f64, nz_i: f64, n_i: f64, j: usize, a_j: f64, nz_j: &[f64], n_j: &[f64]| {
+                (a_i * nz_i * nz_i + a_j * nz_j[j] * nz_j[j], a_i * nz_i * n_i + a_j * nz_j[j] * n_j[j])
+            };
             if u != NO_PIXEL {
                 let u = u as usize;
                 // Own "up" row and the up pixel's "down" row: both `c (z_up − z_i)`, i is b.
-                w_up = wu[i] * nzv[i] * nzv[i] + (1.0 - wu[u]) * nzv[u] * nzv[u];
-                acc += wu[i] * nzv[i] * nx[i] + (1.0 - wu[u]) * nzv[u] * nx[u];
+                let (c, t) = edge(wu[i], nzv[i], nx[i], u, 1.0 - wu[u], nzv, nx);
+                w_up = c;
+                acc += t;
             }
             if d != NO_PIXEL {
                 let d = d as usize;
                 // Own "down" row and the down pixel's "up" row: both `c (z_i − z_down)`, i is a.
-                w_down = (1.0 - wu[i]) * nzv[i] * nzv[i] + wu[d] * nzv[d] * nzv[d];
-                acc -= (1.0 - wu[i]) * nzv[i] * nx[i] + wu[d] * nzv[d] * nx[d];
+                let (c, t) = edge(1.0 - wu[i], nzv[i], nx[i], d, wu[d], nzv, nx);
+                w_down = c;
+                acc -= t;
             }
             if r != NO_PIXEL {
                 let r = r as usize;
-                w_right = wv[i] * nzh[i] * nzh[i] + (1.0 - wv[r]) * nzh[r] * nzh[r];
-                acc += wv[i] * nzh[i] * ny[i] + (1.0 - wv[r]) * nzh[r] * ny[r];
+                let (c, t) = edge(wv[i], nzh[i], ny[i], r, 1.0 - wv[r], nzh, ny);
+                w_right = c;
+                acc += t;
             }
             if l != NO_PIXEL {
                 let l = l as usize;
-                w_left = (1.0 - wv[i]) * nzh[i] * nzh[i] + wv[l] * nzh[l] * nzh[l];
-                acc -= (1.0 - wv[i]) * nzh[i] * ny[i] + wv[l] * nzh[l] * ny[l];
+                let (c, t) = edge(1.0 - wv[i], nzh[i], ny[i], l, wv[l], nzh, ny);
+                w_left = c;
+                acc -= t;
             }
             w[SLOT_UP] = w_up;
             w[SLOT_DOWN] = w_down;

@@ -213,12 +213,6 @@ impl<T: Real> Level<T> {
         if colour == 0 { 0..self.n_red } else { self.n_red..self.n() }
     }
 
-    /// `Σ_s w_s · other[nbr_s]` of node `i`.
-    #[inline(always)]
-    fn neighbour_sum(&self, i: usize, other: &[T]) -> T {
-        neighbour_sum(&self.nbr[i], &self.weight[i], other)
-    }
-
     /// The per-node arrays of nodes `range` (global numbering), for kernels that zip them.
     #[allow(clippy::type_complexity)]
     fn rows(&self, range: Range<usize>) -> (&[[u32; N_GRID]], &[[T; N_GRID]], &[T], &[T]) {
@@ -348,7 +342,7 @@ impl<T: Real> Level<T> {
                 for &f in &ch[..2] {
                     if f != NO_CHILD {
                         let i = f as usize;
-                        sum += b[i] - (self.diag[i] * x[i] - self.neighbour_sum(i, other));
+                        sum += b[i] - (self.diag[i] * x[i] - neighbour_sum(&self.nbr[i], &self.weight[i], other));
                     }
                 }
                 *o = sum;

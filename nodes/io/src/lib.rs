@@ -6,6 +6,7 @@ mod images;
 mod meshes;
 mod ply;
 
+pub use meshes::read_mesh;
 pub use ply::read_ply;
 
 /// Registers the loader nodes.

@@ -85,35 +85,59 @@ impl Layout {
         [b[0] * BLOCK + (l & 7) as i32, b[1] * BLOCK + ((l >> 3) & 7) as i32, b[2] * BLOCK + (l >> 6) as i32]
     }
     /// Copies the box of nodes `lo .. lo + size` of `field` into `out` (x fastest),
-    /// writing `fill` for nodes whose block is not allocated.
+    /// writing `fill` for nodes whose block is not allocated. Each block the box overlaps is
+    /// looked up once and copied row by row.
     pub fn gather_box(&self, field: &[f32], lo: [i32; 3], size: [usize; 3], fill: f32, out: &mut [f32]) {
-        let mut o = 0;
-        for z in 0..size[2] as i32 {
-            let nz = lo[2] + z;
-            for y in 0..size[1] as i32 {
-                let ny = lo[1] + y;
-                let mut cached_block = i32::MIN;
-                let mut cached_base: Option<usize> = None;
-                for x in 0..size[0] as i32 {
-                    let nx = lo[0] + x;
-                    let bx = nx >> 3;
-                    if bx != cached_block {
-                        cached_block = bx;
-                        cached_base = if nx < 0 || ny < 0 || nz < 0 {
-                            None
-                        } else {
-                            self.block_index([bx, ny >> 3, nz >> 3])
-                                .map(|i| i as usize * BLOCK_NODES + local_index([0, ny & 7, nz & 7]))
-                        };
+        let segs: [Segments; 3] = std::array::from_fn(|a| Segments::new(lo[a], size[a]));
+        let (sx, sy) = (size[0], size[0] * size[1]);
+        for &(bz, lz, nz, oz) in segs[2].as_slice() {
+            for &(by, ly, ny, oy) in segs[1].as_slice() {
+                for &(bx, lx, nx, ox) in segs[0].as_slice() {
+                    let block = if bx < 0 || by < 0 || bz < 0 { None } else { self.block_index([bx, by, bz]) };
+                    for z in 0..nz {
+                        for y in 0..ny {
+                            let o = (oz + z) * sy + (oy + y) * sx + ox;
+                            let dst = &mut out[o..o + nx];
+                            match block {
+                                Some(i) => {
+                                    let src = i as usize * BLOCK_NODES + (lz + z) * 64 + (ly + y) * 8 + lx;
+                                    dst.copy_from_slice(&field[src..src + nx]);
+                                }
+                                None => dst.fill(fill),
+                            }
+                        }
                     }
-                    out[o] = match cached_base {
-                        Some(base) => field[base + (nx & 7) as usize],
-                        None => fill,
-                    };
-                    o += 1;
                 }
             }
         }
+    }
+}
+
+/// The pieces of a node range `lo .. lo + len` on one axis that fall in distinct blocks:
+/// (block coordinate, first local index, count, offset in the range).
+struct Segments {
+    items: [(i32, usize, usize, usize); 4],
+    n: usize,
+}
+
+impl Segments {
+    fn new(lo: i32, len: usize) -> Self {
+        let mut items = [(0, 0, 0, 0); 4];
+        let mut n = 0;
+        let mut at = 0usize;
+        while at < len {
+            let node = lo + at as i32;
+            let local = (node & 7) as usize;
+            let count = (BLOCK as usize - local).min(len - at);
+            assert!(n < items.len(), "gather boxes span at most 4 blocks per axis");
+            items[n] = (node >> 3, local, count, at);
+            n += 1;
+            at += count;
+        }
+        Segments { items, n }
+    }
+    fn as_slice(&self) -> &[(i32, usize, usize, usize)] {
+        &self.items[..self.n]
     }
 }
 

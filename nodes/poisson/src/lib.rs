@@ -6,6 +6,7 @@
 
 mod extract;
 mod grid;
+mod operator;
 mod solver;
 
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec, RegistryError};

@@ -27,6 +27,7 @@ use crate::grid::{
     child_cell_blocks, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, KeyMap, Layout,
     BLOCK_NODES,
 };
+use crate::operator::{conjugate_gradient, Operator};
 use crate::PoissonError;
 
 /// Settings of one reconstruction (see the node params for their meaning).
@@ -194,65 +195,6 @@ fn stiffness_stencils(h: f64) -> [[f32; 27]; 8] {
             (h * (s[0] * m[1] * m[2] + m[0] * s[1] * m[2] + m[0] * m[1] * s[2])) as f32
         })
     })
-}
-
-/// `out = mask ⊙ (K input)` over every block (input read with a one-node halo, 0 outside).
-fn apply_stiffness(layout: &Layout, stencils: &[[f32; 27]; 8], active: &[bool], input: &[f32], out: &mut [f32]) {
-    let n_max = layout.n_max;
-    out.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
-        || vec![0.0f32; 1000],
-        |buf, (bi, out)| {
-            let act = &active[bi * BLOCK_NODES..(bi + 1) * BLOCK_NODES];
-            if !act.iter().any(|&a| a) {
-                out.fill(0.0);
-                return;
-            }
-            let b = layout.blocks[bi];
-            let lo = [b[0] * 8 - 1, b[1] * 8 - 1, b[2] * 8 - 1];
-            layout.gather_box(input, lo, [10, 10, 10], 0.0, buf);
-            let touches_boundary = (0..3).any(|a| b[a] == 0 || b[a] * 8 + 7 >= n_max);
-            for l in 0..BLOCK_NODES {
-                if !act[l] {
-                    out[l] = 0.0;
-                    continue;
-                }
-                let c = [l & 7, (l >> 3) & 7, l >> 6];
-                let class = if touches_boundary {
-                    let g = [b[0] * 8 + c[0] as i32, b[1] * 8 + c[1] as i32, b[2] * 8 + c[2] as i32];
-                    (0..3).map(|a| ((g[a] == 0 || g[a] == n_max) as usize) << a).sum()
-                } else {
-                    0
-                };
-                let st = &stencils[class];
-                let mut acc = 0.0f32;
-                let mut o = 0;
-                for dz in 0..3 {
-                    for dy in 0..3 {
-                        let row = c[0] + 10 * (c[1] + dy) + 100 * (c[2] + dz);
-                        acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2];
-                        o += 3;
-                    }
-                }
-                out[l] = acc;
-            }
-        },
-    );
-}
-
-fn apply_screening(points: &LevelPoints, coef: &[f32], input: &[f32], out: &mut [f32]) {
-    for ((s, w), &c) in points.slots.iter().zip(&points.weights).zip(coef) {
-        if s[0] == u32::MAX {
-            continue;
-        }
-        let v: f32 = (0..8).map(|k| w[k] * input[s[k] as usize]).sum();
-        for k in 0..8 {
-            out[s[k] as usize] += c * w[k] * v;
-        }
-    }
-}
-
-fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(x, y)| x.iter().zip(y).map(|(p, q)| (*p as f64) * (*q as f64)).sum::<f64>()).sum()
 }
 
 /// Reconstructs a closed mesh from oriented points (world frame). Returns positions,
@@ -475,9 +417,9 @@ pub fn reconstruct(
             }
         }
         let coarse_clean: Vec<f32> = field.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
+        let op = Operator::new(&layout, &stencils, &active, &points.slots, &points.weights, &coef);
         let mut a_coarse = vec![0.0f32; layout.n_slots()];
-        apply_stiffness(&layout, &stencils, &active, &coarse_clean, &mut a_coarse);
-        apply_screening(&points, &coef, &coarse_clean, &mut a_coarse);
+        op.apply(&coarse_clean, &mut a_coarse);
         drop(coarse_clean);
         for s in 0..rhs.len() {
             rhs[s] = if active[s] { rhs[s] - a_coarse[s] } else { 0.0 };
@@ -499,8 +441,8 @@ pub fn reconstruct(
             }
         }
         let max_iters = if li == 0 { 300 } else { settings.iterations as usize };
-        let x = conjugate_gradient(&layout, &stencils, &active, &points, &coef, &diag, &rhs, max_iters, if li == 0 { 1e-6 } else { 1e-5 });
-        drop(rhs);
+        let x = conjugate_gradient(&op, &diag, rhs, max_iters, if li == 0 { 1e-6 } else { 1e-5 });
+        drop(op);
         drop(diag);
         n_unknowns += active.iter().filter(|&&a| a).count();
         for s in 0..field.len() {
@@ -547,55 +489,6 @@ pub fn reconstruct(
     }
     let stats = PoissonStats { iso_value, mean_splat_depth, n_finest_band_nodes, n_unknowns };
     Ok((mesh.0, mesh.1, stats))
-}
-
-#[allow(clippy::too_many_arguments)]
-fn conjugate_gradient(
-    layout: &Layout,
-    stencils: &[[f32; 27]; 8],
-    active: &[bool],
-    points: &LevelPoints,
-    coef: &[f32],
-    diag: &[f32],
-    rhs: &[f32],
-    max_iters: usize,
-    rel_tol: f64,
-) -> Vec<f32> {
-    let n = rhs.len();
-    let mut x = vec![0.0f32; n];
-    let mut r = rhs.to_vec();
-    let precondition = |r: &[f32], z: &mut [f32]| {
-        z.par_iter_mut().zip(r).zip(diag).for_each(|((z, &r), &d)| *z = if d > 0.0 { r / d } else { 0.0 });
-    };
-    let mut z = vec![0.0f32; n];
-    precondition(&r, &mut z);
-    let mut p = z.clone();
-    let mut q = vec![0.0f32; n];
-    let mut rz = dot(&r, &z);
-    let r0 = dot(&r, &r).sqrt();
-    if r0 == 0.0 {
-        return x;
-    }
-    for _ in 0..max_iters {
-        apply_stiffness(layout, stencils, active, &p, &mut q);
-        apply_screening(points, coef, &p, &mut q);
-        let pq = dot(&p, &q);
-        if pq <= 0.0 {
-            break;
-        }
-        let step = (rz / pq) as f32;
-        x.par_iter_mut().zip(&p).for_each(|(x, &p)| *x += step * p);
-        r.par_iter_mut().zip(&q).for_each(|(r, &q)| *r -= step * q);
-        if dot(&r, &r).sqrt() < rel_tol * r0 {
-            break;
-        }
-        precondition(&r, &mut z);
-        let rz_next = dot(&r, &z);
-        let beta = (rz_next / rz) as f32;
-        rz = rz_next;
-        p.par_iter_mut().zip(&z).for_each(|(p, &z)| *p = z + beta * *p);
-    }
-    x
 }
 
 fn mark_point_corners(units: &[[f64; 3]], layout: &Layout, active: &mut [bool]) {
@@ -676,18 +569,25 @@ fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> 
                     continue;
                 }
                 let st = &stencil[axis];
-                for l in 0..BLOCK_NODES {
-                    let c = [l & 7, (l >> 3) & 7, l >> 6];
-                    let mut acc = 0.0f32;
-                    let mut o = 0;
-                    for dz in 0..4 {
-                        for dy in 0..4 {
-                            let row = c[0] + 11 * (c[1] + dy) + 121 * (c[2] + dz);
-                            acc += st[o] * buf[row] + st[o + 1] * buf[row + 1] + st[o + 2] * buf[row + 2] + st[o + 3] * buf[row + 3];
-                            o += 4;
+                // Row by row, 8 nodes at a time (each node sums its taps in the same order).
+                for z in 0..8 {
+                    for y in 0..8 {
+                        let mut acc = [0.0f32; 8];
+                        let mut o = 0;
+                        for dz in 0..4 {
+                            for dy in 0..4 {
+                                let row = &buf[11 * (y + dy) + 121 * (z + dz)..][..11];
+                                let (s0, s1, s2, s3) = (st[o], st[o + 1], st[o + 2], st[o + 3]);
+                                for x in 0..8 {
+                                    acc[x] += s0 * row[x] + s1 * row[x + 1] + s2 * row[x + 2] + s3 * row[x + 3];
+                                }
+                                o += 4;
+                            }
+                        }
+                        for x in 0..8 {
+                            out[8 * y + 64 * z + x] += acc[x];
                         }
                     }
-                    out[l] += acc;
                 }
             }
         },

@@ -66,7 +66,7 @@ fn main() {
         let (family, seed) = (*family, *seed);
         {
             let k = env("PK", 1.0);
-            let popts = PerturbOptions { seed, joint_noise_deg: 5.0 * k, shape_noise: 0.03 * k, translation_m: 0.015 * k, scale_noise: 0.01 * k };
+            let popts = PerturbOptions { seed, joint_noise_deg: 5.0 * k, shape_noise: 0.03 * k, translation_m: 0.015 * k, depth_translation_m: 0.0, scale_noise: 0.01 * k };
             let (est, est_mesh) = perturb_body(&subject.body, &popts).unwrap();
             let posed_gt = model.evaluate(&subject.body.params).unwrap();
             let mut rng = 0x1234u64 ^ seed;

@@ -166,8 +166,11 @@ econ_engine::params! {
         joint_noise_deg: f64 = 5.0,
         /// Half-width of the uniform noise on each phenotype value (in [0, 1] units).
         shape_noise: f64 = 0.03,
-        /// Translation error, metres (a random direction).
+        /// Translation error in the image plane, metres (a random direction in world x, y).
         translation_m: f64 = 0.015,
+        /// Depth translation error, metres (uniform in ±this). 0: an orthographic estimate's
+        /// depth is a gauge no stage can observe (ECON's estimators give s, tx, ty only).
+        depth_translation_m: f64 = 0.0,
         /// Half-width of the uniform relative scale error.
         scale_noise: f64 = 0.01,
     }
@@ -180,6 +183,7 @@ impl Params for PerturbParams {
             ("joint_noise_deg", self.joint_noise_deg, 90.0),
             ("shape_noise", self.shape_noise, 1.0),
             ("translation_m", self.translation_m, 1.0),
+            ("depth_translation_m", self.depth_translation_m, 1.0),
             ("scale_noise", self.scale_noise, 0.49),
         ] {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
@@ -195,9 +199,10 @@ pub struct BodyPerturbNode;
 
 impl Node for BodyPerturbNode {
     const KIND: &'static str = "body.perturb";
-    const VERSION: u32 = 1;
+    // 2: the translation lies in the image plane; depth has its own param (default 0).
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Simulates a body estimator's error on a GT Anny body: seeded per-joint rotation noise, \
-        phenotype noise, translation and scale offsets. Outputs the estimated body and its mesh.";
+        phenotype noise, an image-plane translation (and an optional depth shift) and a scale offset. Outputs the estimated body and its mesh.";
     type Params = PerturbParams;
     fn inputs() -> Vec<PortSpec> {
         vec![PortSpec::required::<Body>("body", "the GT body (Anny)")]
@@ -215,6 +220,7 @@ impl Node for BodyPerturbNode {
             joint_noise_deg: params.joint_noise_deg,
             shape_noise: params.shape_noise,
             translation_m: params.translation_m,
+            depth_translation_m: params.depth_translation_m,
             scale_noise: params.scale_noise,
         };
         let (body, mesh) = perturb_body(gt, &options).map_err(node_error)?;

@@ -20,15 +20,20 @@ pub struct PerturbOptions {
     pub joint_noise_deg: f64,
     /// Half-width of the uniform noise added to each phenotype value (values in [0, 1]).
     pub shape_noise: f64,
-    /// Length of the random translation, metres.
+    /// Length of the random translation in the image plane (world x, y), metres.
     pub translation_m: f64,
+    /// Largest depth (world z) translation, metres: the shift is uniform in ±this. 0 by
+    /// default: under ECON's orthographic camera an estimator's depth is a gauge, not an error
+    /// (regressors output a weak-perspective camera s, tx, ty; ECON's `trans` has z = 0), and
+    /// no stage can observe or correct it.
+    pub depth_translation_m: f64,
     /// Half-width of the uniform relative scale error.
     pub scale_noise: f64,
 }
 
 impl Default for PerturbOptions {
     fn default() -> Self {
-        PerturbOptions { seed: 0, joint_noise_deg: 5.0, shape_noise: 0.03, translation_m: 0.015, scale_noise: 0.01 }
+        PerturbOptions { seed: 0, joint_noise_deg: 5.0, shape_noise: 0.03, translation_m: 0.015, depth_translation_m: 0.0, scale_noise: 0.01 }
     }
 }
 
@@ -52,6 +57,7 @@ pub fn perturb_body(gt: &Body, options: &PerturbOptions) -> Result<(Body, Mesh),
         ("joint_noise_deg", options.joint_noise_deg),
         ("shape_noise", options.shape_noise),
         ("translation_m", options.translation_m),
+        ("depth_translation_m", options.depth_translation_m),
         ("scale_noise", options.scale_noise),
     ] {
         if !(value.is_finite() && value >= 0.0) {
@@ -82,16 +88,20 @@ pub fn perturb_body(gt: &Body, options: &PerturbOptions) -> Result<(Body, Mesh),
         shape.insert(name, (value + rng.signed() * options.shape_noise).clamp(0.0, 1.0));
     }
     params.shape = shape;
-    // Translation: a random direction in the world, expressed as a root translation.
+    // Translation: a random direction in the image plane (the xy part of a random 3D
+    // direction, so the draw order is that of version 1), then a depth shift drawn last.
     let direction = rng.unit_vector();
-    let shift_world_aligned = direction.map(|d| d * options.translation_m);
+    let planar_norm = direction[0].hypot(direction[1]);
+    let planar = if planar_norm > 1e-12 { [direction[0] / planar_norm, direction[1] / planar_norm] } else { [1.0, 0.0] };
+    params.scale *= 1.0 + rng.signed() * options.scale_noise;
+    let depth_m = rng.signed() * options.depth_translation_m;
+    let shift_world_aligned = [planar[0] * options.translation_m, planar[1] * options.translation_m, depth_m];
     let shift_in_model = [shift_world_aligned[0], -shift_world_aligned[2], shift_world_aligned[1]];
     let u0 = model.reference_orientations()[0];
     let extra = mat_vec(&u0, &shift_in_model);
     for a in 0..3 {
         params.root_translation_m[a] += extra[a];
     }
-    params.scale *= 1.0 + rng.signed() * options.scale_noise;
     let posed = model.evaluate(&params).map_err(|e| SynthError::Invalid(e.to_string()))?;
     let mesh = posed_mesh(model, &posed, gt.frame, params.scale);
     let body = Body {

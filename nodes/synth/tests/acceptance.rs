@@ -172,10 +172,36 @@ fn perturbation_is_seeded_and_moves_the_body_by_centimetres() {
         / s.world_per_m;
     assert!((0.01..0.09).contains(&mean_m), "mean displacement {mean_m} m");
     // No noise at all gives the GT body back (to f32 skinning precision, 1e-5 world units).
-    let zero = PerturbOptions { seed: 3, joint_noise_deg: 0.0, shape_noise: 0.0, translation_m: 0.0, scale_noise: 0.0 };
+    let zero = PerturbOptions { seed: 3, joint_noise_deg: 0.0, shape_noise: 0.0, translation_m: 0.0, depth_translation_m: 0.0, scale_noise: 0.0 };
     let (_, m0) = perturb_body(&s.body, &zero).unwrap();
     let worst = m0.positions.iter().zip(&s.body_mesh.positions).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0f32, f32::max)).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "{worst}");
+}
+
+#[test]
+fn perturbed_translation_lies_in_the_image_plane_unless_a_depth_shift_is_asked_for() {
+    let s = subject(2, Family::Poses);
+    let only_shift = |depth_translation_m: f64| PerturbOptions {
+        seed: 5,
+        joint_noise_deg: 0.0,
+        shape_noise: 0.0,
+        translation_m: 0.015,
+        depth_translation_m,
+        scale_noise: 0.0,
+    };
+    // A pure translation moves every vertex by the same world vector: read it off vertex 0.
+    let shift_m = |options: &PerturbOptions| {
+        let (_, m) = perturb_body(&s.body, options).unwrap();
+        let d: Vec<f64> = (0..3).map(|k| (m.positions[0][k] - s.body_mesh.positions[0][k]) as f64 / s.world_per_m).collect();
+        [d[0], d[1], d[2]]
+    };
+    let planar = shift_m(&only_shift(0.0));
+    assert!(planar[2].abs() < 1e-5, "depth shift {} m with depth_translation_m = 0", planar[2]);
+    assert!((planar[0].hypot(planar[1]) - 0.015).abs() < 1e-5, "{planar:?}");
+    let with_depth = shift_m(&only_shift(0.03));
+    assert!(with_depth[2].abs() > 1e-4 && with_depth[2].abs() <= 0.03 + 1e-5, "{with_depth:?}");
+    // The image-plane part does not depend on the depth shift.
+    assert!((with_depth[0] - planar[0]).abs() < 1e-5 && (with_depth[1] - planar[1]).abs() < 1e-5);
 }
 
 #[test]

@@ -70,15 +70,6 @@ impl Layout {
     pub fn block_index(&self, b: [i32; 3]) -> Option<u32> {
         self.index.get(&block_key(b)).copied()
     }
-    /// Slot of node `n`, if its block is allocated.
-    pub fn slot(&self, n: [i32; 3]) -> Option<usize> {
-        if n.iter().any(|&c| c < 0) {
-            return None;
-        }
-        let b = [n[0] >> 3, n[1] >> 3, n[2] >> 3];
-        let idx = self.block_index(b)? as usize;
-        Some(idx * BLOCK_NODES + local_index([n[0] & 7, n[1] & 7, n[2] & 7]))
-    }
     pub fn node_of_slot(&self, slot: usize) -> [i32; 3] {
         let b = self.blocks[slot / BLOCK_NODES];
         let l = slot % BLOCK_NODES;
@@ -113,6 +104,46 @@ impl Layout {
     }
 }
 
+impl Layout {
+    /// Slots of the nodes of the box `lo .. lo + size` (x fastest) into `out`, `u32::MAX`
+    /// where the block is not allocated; one lookup per overlapped block.
+    pub fn box_slots(&self, lo: [i32; 3], size: [usize; 3], out: &mut [u32]) {
+        let segs: [Segments; 3] = std::array::from_fn(|a| Segments::new(lo[a], size[a]));
+        let (sx, sy) = (size[0], size[0] * size[1]);
+        for &(bz, lz, nz, oz) in segs[2].as_slice() {
+            for &(by, ly, ny, oy) in segs[1].as_slice() {
+                for &(bx, lx, nx, ox) in segs[0].as_slice() {
+                    let block = if bx < 0 || by < 0 || bz < 0 { None } else { self.block_index([bx, by, bz]) };
+                    for z in 0..nz {
+                        for y in 0..ny {
+                            let o = (oz + z) * sy + (oy + y) * sx + ox;
+                            for x in 0..nx {
+                                out[o + x] = match block {
+                                    Some(i) => (i as usize * BLOCK_NODES + (lz + z) * 64 + (ly + y) * 8 + lx + x) as u32,
+                                    None => u32::MAX,
+                                };
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Sorts block (or node) coordinates lexicographically and removes duplicates; coordinates
+/// must lie in `-1 .. 2^20`.
+pub(crate) fn sort_dedup_coords(coords: &mut Vec<[i32; 3]>) {
+    const OFF: i64 = 1;
+    let pack = |c: &[i32; 3]| -> u64 { (((c[0] as i64 + OFF) << 42) | ((c[1] as i64 + OFF) << 21) | (c[2] as i64 + OFF)) as u64 };
+    let mut keys: Vec<u64> = coords.iter().map(pack).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let mask = (1u64 << 21) - 1;
+    coords.clear();
+    coords.extend(keys.iter().map(|&k| [((k >> 42) as i64 - OFF) as i32, (((k >> 21) & mask) as i64 - OFF) as i32, ((k & mask) as i64 - OFF) as i32]));
+}
+
 /// The pieces of a node range `lo .. lo + len` on one axis that fall in distinct blocks:
 /// (block coordinate, first local index, count, offset in the range).
 struct Segments {
@@ -139,10 +170,6 @@ impl Segments {
     fn as_slice(&self) -> &[(i32, usize, usize, usize)] {
         &self.items[..self.n]
     }
-}
-
-pub(crate) fn local_index(l: [i32; 3]) -> usize {
-    (l[0] + BLOCK * l[1] + BLOCK * BLOCK * l[2]) as usize
 }
 
 /// Whether block `bi` has a slot where `keep` holds, and if so, per axis, whether such a slot

@@ -24,8 +24,8 @@ use rayon::prelude::*;
 
 use crate::extract::{cell_loops, edge_start};
 use crate::grid::{
-    child_cell_blocks, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, KeyMap, Layout,
-    BLOCK_NODES,
+    child_cell_blocks, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, sort_dedup_coords,
+    KeyMap, Layout, BLOCK_NODES,
 };
 use crate::operator::{conjugate_gradient, Operator};
 use crate::PoissonError;
@@ -118,11 +118,16 @@ fn quadratic_weights(u: [f64; 3], level: u32) -> ([i32; 3], [[f32; 3]; 3]) {
     (first, w)
 }
 
-/// Cell blocks holding the 3×3×3 quadratic splines of every point at `level`.
+/// Cell blocks holding the 3×3×3 quadratic splines of every point at `level` (sorted).
 fn cell_point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
-    let mut out = Vec::with_capacity(units.len());
+    let mut out = Vec::with_capacity(units.len() * 2);
     for &u in units {
         let (first, _) = quadratic_weights(u, level);
+        let last = [first[0] + 2, first[1] + 2, first[2] + 2];
+        if first.iter().all(|&x| x >= 0) && (0..3).all(|a| first[a] >> 3 == last[a] >> 3) {
+            out.push([first[0] >> 3, first[1] >> 3, first[2] >> 3]);
+            continue;
+        }
         for k in 0..8 {
             let c = [first[0] + 2 * (k & 1) as i32, first[1] + 2 * ((k >> 1) & 1) as i32, first[2] + 2 * ((k >> 2) & 1) as i32];
             if c.iter().all(|&x| x >= 0) {
@@ -130,28 +135,26 @@ fn cell_point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
             }
         }
     }
-    out.sort_unstable();
-    out.dedup();
+    sort_dedup_coords(&mut out);
     out
 }
 
+/// Blocks holding the 8 cell corners of every point at `level` (sorted).
 fn point_blocks(units: &[[f64; 3]], level: u32) -> Vec<[i32; 3]> {
-    let mut out = Vec::with_capacity(units.len());
+    let mut out = Vec::with_capacity(units.len() * 2);
     for &u in units {
         let (base, _) = cell_weights(u, level);
-        for k in [0, 7] {
-            let c = corner(base, k);
-            out.push([c[0] >> 3, c[1] >> 3, c[2] >> 3]);
+        let (c0, c7) = (corner(base, 0), corner(base, 7));
+        if (0..3).all(|a| c0[a] >> 3 == c7[a] >> 3) {
+            out.push([c0[0] >> 3, c0[1] >> 3, c0[2] >> 3]);
+            continue;
         }
-        let c0 = corner(base, 0);
-        let c7 = corner(base, 7);
-        for k in 1..7 {
+        for k in 0..8 {
             let c = [if k & 1 == 1 { c7[0] } else { c0[0] }, if k & 2 == 2 { c7[1] } else { c0[1] }, if k & 4 == 4 { c7[2] } else { c0[2] }];
             out.push([c[0] >> 3, c[1] >> 3, c[2] >> 3]);
         }
     }
-    out.sort_unstable();
-    out.dedup();
+    sort_dedup_coords(&mut out);
     out
 }
 
@@ -160,7 +163,8 @@ fn level_points(units: &[[f64; 3]], layout: &Layout) -> LevelPoints {
         .par_iter()
         .map(|&u| {
             let (base, w) = cell_weights(u, layout.level);
-            let s = std::array::from_fn(|k| layout.slot(corner(base, k)).map(|s| s as u32).unwrap_or(u32::MAX));
+            let mut s = [u32::MAX; 8];
+            layout.box_slots(base, [2, 2, 2], &mut s);
             (s, w)
         })
         .unzip();
@@ -224,11 +228,14 @@ pub fn reconstruct(
     let kernel_w: Vec<([i32; 3], [[f32; 3]; 3])> = units.iter().map(|&u| quadratic_weights(u, kernel_level)).collect();
     let mut counts = vec![0.0f32; kernel_layout.n_slots()];
     let for_cells = |first: [i32; 3], w: &[[f32; 3]; 3], f: &mut dyn FnMut(usize, f32)| {
+        let mut slots = [u32::MAX; 27];
+        kernel_layout.box_slots(first, [3, 3, 3], &mut slots);
         for z in 0..3 {
             for y in 0..3 {
                 for x in 0..3 {
-                    if let Some(s) = kernel_layout.slot([first[0] + x as i32, first[1] + y as i32, first[2] + z as i32]) {
-                        f(s, w[0][x] * w[1][y] * w[2][z]);
+                    let s = slots[x + 3 * y + 9 * z];
+                    if s != u32::MAX {
+                        f(s as usize, w[0][x] * w[1][y] * w[2][z]);
                     }
                 }
             }
@@ -293,11 +300,13 @@ pub fn reconstruct(
             let n = normals[i];
             let len = ((n[0] as f64).powi(2) + (n[1] as f64).powi(2) + (n[2] as f64).powi(2)).sqrt();
             let dir: [f64; 3] = std::array::from_fn(|a| scale * n[a] as f64 / len);
+            let mut slots = [u32::MAX; 27];
+            layout.box_slots(first, [3, 3, 3], &mut slots);
             for z in 0..3 {
                 for y in 0..3 {
                     for x in 0..3 {
-                        let c = [first[0] + x as i32, first[1] + y as i32, first[2] + z as i32];
-                        if let Some(s) = layout.slot(c) {
+                        let s = slots[x + 3 * y + 9 * z] as usize;
+                        if s != u32::MAX as usize {
                             let wk = (w[0][x] * w[1][y] * w[2][z]) as f64;
                             for a in 0..3 {
                                 v[a][s] += (wk * dir[a]) as f32;
@@ -384,15 +393,22 @@ pub fn reconstruct(
         for b in dilated_blocks(&layout, |s| active[s]) {
             layout.ensure_block(b);
         }
+        // Consecutive candidates mostly share their children's blocks: skip the repeats (an
+        // existing block is a no-op, so the layout's block order is unchanged).
+        let mut previous = [[i32::MIN; 3]; 8];
         for c in &candidates {
-            for dz in 0..2 {
-                for dy in 0..2 {
-                    for dx in 0..2 {
-                        let n = [2 * c[0] + 2 * dx, 2 * c[1] + 2 * dy, 2 * c[2] + 2 * dz];
-                        layout.ensure_block([n[0] >> 3, n[1] >> 3, n[2] >> 3]);
-                    }
+            let mut here = [[0i32; 3]; 8];
+            for (k, h) in here.iter_mut().enumerate() {
+                // The children's corner nodes 2c and 2c + 2 per axis (2(c + 1) >> 3 = (c + 1) >> 2).
+                let n = corner(*c, k);
+                *h = [n[0] >> 2, n[1] >> 2, n[2] >> 2];
+            }
+            for k in 0..8 {
+                if !previous.contains(&here[k]) && !here[..k].contains(&here[k]) {
+                    layout.ensure_block(here[k]);
                 }
             }
+            previous = here;
         }
         rhs.resize(layout.n_slots(), 0.0);
         active.resize(layout.n_slots(), false);
@@ -494,9 +510,11 @@ pub fn reconstruct(
 fn mark_point_corners(units: &[[f64; 3]], layout: &Layout, active: &mut [bool]) {
     for &u in units {
         let (base, _) = cell_weights(u, layout.level);
-        for k in 0..8 {
-            if let Some(s) = layout.slot(corner(base, k)) {
-                active[s] = true;
+        let mut slots = [u32::MAX; 8];
+        layout.box_slots(base, [2, 2, 2], &mut slots);
+        for s in slots {
+            if s != u32::MAX {
+                active[s as usize] = true;
             }
         }
     }
@@ -630,8 +648,7 @@ fn scan_cells(layout: &Layout, field: &[f32], keep: impl Fn(f32, f32) -> bool + 
         )
         .flatten()
         .collect();
-    out.sort_unstable();
-    out.dedup();
+    sort_dedup_coords(&mut out);
     out
 }
 
@@ -650,7 +667,30 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
     let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(cells.len() * 2);
     let mut loops = Vec::new();
     let mut ring: Vec<u32> = Vec::new();
-    let value_at = |n: [i32; 3]| layout.slot(n).map(|s| field[s]).unwrap_or(f32::NAN);
+    // Consecutive cells (sorted, z fastest) revisit the same few blocks: a small direct-mapped
+    // cache of block lookups.
+    let cache = std::cell::RefCell::new([(u64::MAX, u32::MAX); 64]);
+    let value_at = |n: [i32; 3]| {
+        if n.iter().any(|&c| c < 0) {
+            return f32::NAN;
+        }
+        let b = [n[0] >> 3, n[1] >> 3, n[2] >> 3];
+        let key = crate::grid::block_key(b);
+        let line = ((b[0] as usize & 3) | ((b[1] as usize & 3) << 2) | ((b[2] as usize & 3) << 4)) & 63;
+        let mut cache = cache.borrow_mut();
+        let idx = if cache[line].0 == key {
+            cache[line].1
+        } else {
+            let idx = layout.block_index(b).unwrap_or(u32::MAX);
+            cache[line] = (key, idx);
+            idx
+        };
+        if idx == u32::MAX {
+            f32::NAN
+        } else {
+            field[idx as usize * BLOCK_NODES + ((n[0] & 7) + 8 * (n[1] & 7) + 64 * (n[2] & 7)) as usize]
+        }
+    };
     for &c in &cells {
         let values: [f32; 8] = std::array::from_fn(|k| value_at(corner(c, k)));
         cell_loops(&values, iso, &mut loops);

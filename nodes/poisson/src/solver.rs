@@ -432,23 +432,24 @@ pub fn reconstruct(
                 }
             }
         }
-        let coarse_clean: Vec<f32> = field.iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
+        let coarse_clean: Vec<f32> = field.par_iter().map(|&v| if v.is_finite() { v } else { 0.0 }).collect();
         let op = Operator::new(&layout, &stencils, &active, &points.slots, &points.weights, &coef);
         let mut a_coarse = vec![0.0f32; layout.n_slots()];
         op.apply(&coarse_clean, &mut a_coarse);
         drop(coarse_clean);
-        for s in 0..rhs.len() {
-            rhs[s] = if active[s] { rhs[s] - a_coarse[s] } else { 0.0 };
-        }
+        rhs.par_iter_mut().zip(&a_coarse).zip(&active).for_each(|((r, &a), &act)| *r = if act { *r - a } else { 0.0 });
         drop(a_coarse);
         let mut diag = vec![0.0f32; layout.n_slots()];
-        for s in 0..diag.len() {
-            if active[s] {
-                let n = layout.node_of_slot(s);
-                let class: usize = (0..3).map(|a| ((n[a] == 0 || n[a] == layout.n_max) as usize) << a).sum();
-                diag[s] = stencils[class][13];
+        diag.par_chunks_mut(BLOCK_NODES).enumerate().for_each(|(bi, d)| {
+            for (l, d) in d.iter_mut().enumerate() {
+                let s = bi * BLOCK_NODES + l;
+                if active[s] {
+                    let n = layout.node_of_slot(s);
+                    let class: usize = (0..3).map(|a| ((n[a] == 0 || n[a] == layout.n_max) as usize) << a).sum();
+                    *d = stencils[class][13];
+                }
             }
-        }
+        });
         for ((sl, w), &c) in points.slots.iter().zip(&points.weights).zip(&coef) {
             for k in 0..8 {
                 if sl[k] != u32::MAX {
@@ -461,9 +462,7 @@ pub fn reconstruct(
         drop(op);
         drop(diag);
         n_unknowns += active.iter().filter(|&&a| a).count();
-        for s in 0..field.len() {
-            field[s] += x[s];
-        }
+        field.par_iter_mut().zip(&x).for_each(|(f, &x)| *f += x);
         drop(x);
         if li == 0 && settings.point_weight == 0.0 {
             // Unscreened, the Neumann system fixes χ only up to a constant (the coarse CG picks
@@ -656,91 +655,174 @@ fn cell_values(buf: &[f32], c: [usize; 3], stride: usize) -> [f32; 8] {
     std::array::from_fn(|k| buf[(c[0] + (k & 1)) + stride * (c[1] + ((k >> 1) & 1)) + stride * stride * (c[2] + ((k >> 2) & 1))])
 }
 
-/// Polygonises every finest-level cell that crosses `iso`; vertices are welded per grid edge.
-fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
-    let cells = scan_cells(layout, field, |mn, mx| mn < iso && mx >= iso);
-    let n_axis = layout.n_max as u64 + 1;
-    let scale = cube.side / layout.n_max as f64;
-    let mut vertex_of_edge: KeyMap<u32> = KeyMap::default();
-    vertex_of_edge.reserve(cells.len() * 2);
-    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(cells.len() * 2);
-    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(cells.len() * 2);
-    let mut loops = Vec::new();
-    let mut ring: Vec<u32> = Vec::new();
-    // Consecutive cells (sorted, z fastest) revisit the same few blocks: a small direct-mapped
-    // cache of block lookups.
-    let cache = std::cell::RefCell::new([(u64::MAX, u32::MAX); 64]);
-    let value_at = |n: [i32; 3]| {
+/// Field values by node through a small direct-mapped cache of block lookups (consecutive
+/// cells, sorted with z fastest, revisit the same few blocks).
+struct CachedField<'a> {
+    layout: &'a Layout,
+    field: &'a [f32],
+    lines: [(u64, u32); 64],
+}
+
+impl<'a> CachedField<'a> {
+    fn new(layout: &'a Layout, field: &'a [f32]) -> Self {
+        CachedField { layout, field, lines: [(u64::MAX, u32::MAX); 64] }
+    }
+    fn value(&mut self, n: [i32; 3]) -> f32 {
         if n.iter().any(|&c| c < 0) {
             return f32::NAN;
         }
         let b = [n[0] >> 3, n[1] >> 3, n[2] >> 3];
         let key = crate::grid::block_key(b);
-        let line = ((b[0] as usize & 3) | ((b[1] as usize & 3) << 2) | ((b[2] as usize & 3) << 4)) & 63;
-        let mut cache = cache.borrow_mut();
-        let idx = if cache[line].0 == key {
-            cache[line].1
+        let line = (b[0] as usize & 3) | ((b[1] as usize & 3) << 2) | ((b[2] as usize & 3) << 4);
+        let idx = if self.lines[line].0 == key {
+            self.lines[line].1
         } else {
-            let idx = layout.block_index(b).unwrap_or(u32::MAX);
-            cache[line] = (key, idx);
+            let idx = self.layout.block_index(b).unwrap_or(u32::MAX);
+            self.lines[line] = (key, idx);
             idx
         };
         if idx == u32::MAX {
             f32::NAN
         } else {
-            field[idx as usize * BLOCK_NODES + ((n[0] & 7) + 8 * (n[1] & 7) + 64 * (n[2] & 7)) as usize]
+            self.field[idx as usize * BLOCK_NODES + ((n[0] & 7) + 8 * (n[1] & 7) + 64 * (n[2] & 7)) as usize]
         }
-    };
-    for &c in &cells {
-        let values: [f32; 8] = std::array::from_fn(|k| value_at(corner(c, k)));
-        cell_loops(&values, iso, &mut loops);
-        for lp in &loops {
-            ring.clear();
-            for &e in lp {
-                let (start, axis) = edge_start(e);
-                let n0 = [c[0] + start[0], c[1] + start[1], c[2] + start[2]];
-                let key = ((n0[2] as u64 * n_axis + n0[1] as u64) * n_axis + n0[0] as u64) * 3 + axis as u64;
-                let idx = *vertex_of_edge.entry(key).or_insert_with(|| {
+    }
+}
+
+/// Polygonises every finest-level cell that crosses `iso`; vertices are welded per grid edge.
+///
+/// In four passes, so that only the welding is sequential: the loops of every cell (parallel);
+/// vertex numbers in cell order (sequential, a hash map per grid edge; a loop of ≥ 5 vertices
+/// numbers its centre right after its own new vertices); the edge vertices' positions
+/// (parallel); centres and triangles ring by ring.
+fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    let cells = scan_cells(layout, field, |mn, mx| mn < iso && mx >= iso);
+    let n_axis = layout.n_max as u64 + 1;
+    let scale = cube.side / layout.n_max as f64;
+
+    // 1. Loops per cell: per chunk of cells, the loop lengths and their local edges in order.
+    struct ChunkLoops {
+        n_loops: Vec<u8>,
+        loop_lens: Vec<u8>,
+        edges: Vec<u8>,
+    }
+    const CHUNK: usize = 4096;
+    let chunks: Vec<ChunkLoops> = cells
+        .par_chunks(CHUNK)
+        .map(|cells| {
+            let mut values_of = CachedField::new(layout, field);
+            let mut out = ChunkLoops { n_loops: Vec::with_capacity(cells.len()), loop_lens: Vec::new(), edges: Vec::new() };
+            let mut loops = Vec::new();
+            for &c in cells {
+                let values: [f32; 8] = std::array::from_fn(|k| values_of.value(corner(c, k)));
+                cell_loops(&values, iso, &mut loops);
+                out.n_loops.push(loops.len() as u8);
+                for lp in &loops {
+                    out.loop_lens.push(lp.len() as u8);
+                    out.edges.extend_from_slice(lp);
+                }
+            }
+            out
+        })
+        .collect();
+
+    // 2. Vertex numbers. `vertex_edges[v]`: the grid edge (start node, axis) of an edge vertex,
+    // or `None` for a loop centre; rings as runs of `ring_vertices`.
+    const CENTRE: ([i32; 3], u8) = ([i32::MIN; 3], u8::MAX);
+    let mut vertex_of_edge: KeyMap<u32> = KeyMap::default();
+    vertex_of_edge.reserve(cells.len() * 2);
+    let mut vertex_edges: Vec<([i32; 3], u8)> = Vec::with_capacity(cells.len() * 2);
+    let mut ring_vertices: Vec<u32> = Vec::with_capacity(cells.len() * 5);
+    let mut ring_lens: Vec<u8> = Vec::with_capacity(cells.len() * 2);
+    let mut centres: Vec<u32> = Vec::new();
+    for (chunk, loops) in cells.chunks(CHUNK).zip(&chunks) {
+        let (mut li, mut ei) = (0, 0);
+        for (&c, &n_loops) in chunk.iter().zip(&loops.n_loops) {
+            for _ in 0..n_loops {
+                let len = loops.loop_lens[li] as usize;
+                li += 1;
+                for &e in &loops.edges[ei..ei + len] {
+                    let (start, axis) = edge_start(e);
+                    let n0 = [c[0] + start[0], c[1] + start[1], c[2] + start[2]];
+                    let key = ((n0[2] as u64 * n_axis + n0[1] as u64) * n_axis + n0[0] as u64) * 3 + axis as u64;
+                    let idx = *vertex_of_edge.entry(key).or_insert_with(|| {
+                        vertex_edges.push((n0, axis as u8));
+                        (vertex_edges.len() - 1) as u32
+                    });
+                    ring_vertices.push(idx);
+                }
+                ei += len;
+                ring_lens.push(len as u8);
+                if len >= 5 {
+                    vertex_edges.push(CENTRE);
+                    centres.push((vertex_edges.len() - 1) as u32);
+                }
+            }
+        }
+    }
+    drop(vertex_of_edge);
+    drop(chunks);
+
+    // 3. Edge vertex positions.
+    let mut positions: Vec<[f32; 3]> = vertex_edges
+        .par_chunks(CHUNK)
+        .flat_map_iter(|edges| {
+            let mut values_of = CachedField::new(layout, field);
+            edges
+                .iter()
+                .map(|&(n0, axis)| {
+                    if axis == CENTRE.1 {
+                        return [0.0; 3];
+                    }
+                    let axis = axis as usize;
                     let mut n1 = n0;
                     n1[axis] += 1;
-                    let t = edge_root(&value_at, n0, n1, axis, iso).clamp(1e-3, 1.0 - 1e-3);
+                    let t = edge_root(&mut |n| values_of.value(n), n0, n1, axis, iso).clamp(1e-3, 1.0 - 1e-3);
                     let mut p = [0f32; 3];
                     for a in 0..3 {
                         let g = n0[a] as f64 + if a == axis { t } else { 0.0 };
                         p[a] = (cube.origin[a] + g * scale) as f32;
                     }
-                    positions.push(p);
-                    (positions.len() - 1) as u32
-                });
-                ring.push(idx);
+                    p
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    drop(vertex_edges);
+
+    // 4. Centres and triangles.
+    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(ring_vertices.len());
+    let mut at = 0;
+    let mut next_centre = centres.iter();
+    for &len in &ring_lens {
+        let ring = &ring_vertices[at..at + len as usize];
+        at += len as usize;
+        match ring.len() {
+            3 => triangles.push([ring[0], ring[1], ring[2]]),
+            4 => {
+                let d = |a: u32, b: u32| {
+                    let (p, q) = (positions[a as usize], positions[b as usize]);
+                    (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>()
+                };
+                if d(ring[0], ring[2]) <= d(ring[1], ring[3]) {
+                    triangles.push([ring[0], ring[1], ring[2]]);
+                    triangles.push([ring[0], ring[2], ring[3]]);
+                } else {
+                    triangles.push([ring[1], ring[2], ring[3]]);
+                    triangles.push([ring[1], ring[3], ring[0]]);
+                }
             }
-            match ring.len() {
-                3 => triangles.push([ring[0], ring[1], ring[2]]),
-                4 => {
-                    let d = |a: u32, b: u32| {
-                        let (p, q) = (positions[a as usize], positions[b as usize]);
-                        (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>()
-                    };
-                    if d(ring[0], ring[2]) <= d(ring[1], ring[3]) {
-                        triangles.push([ring[0], ring[1], ring[2]]);
-                        triangles.push([ring[0], ring[2], ring[3]]);
-                    } else {
-                        triangles.push([ring[1], ring[2], ring[3]]);
-                        triangles.push([ring[1], ring[3], ring[0]]);
+            n => {
+                let mut centre = [0f32; 3];
+                for &v in ring {
+                    for a in 0..3 {
+                        centre[a] += positions[v as usize][a] / n as f32;
                     }
                 }
-                n => {
-                    let mut centre = [0f32; 3];
-                    for &v in &ring {
-                        for a in 0..3 {
-                            centre[a] += positions[v as usize][a] / n as f32;
-                        }
-                    }
-                    positions.push(centre);
-                    let ci = (positions.len() - 1) as u32;
-                    for k in 0..n {
-                        triangles.push([ci, ring[k], ring[(k + 1) % n]]);
-                    }
+                let ci = *next_centre.next().expect("a centre per long loop");
+                positions[ci as usize] = centre;
+                for k in 0..n {
+                    triangles.push([ci, ring[k], ring[(k + 1) % n]]);
                 }
             }
         }
@@ -801,7 +883,7 @@ fn drop_subcell_components(positions: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, m
 /// edge the quadratic that matches both end values and the ratio of the end slopes, each slope
 /// a central difference over the neighbouring nodes (Hermite-style, as PoissonRecon's default
 /// non-linear fit), and take its root; fall back to linear where that is undefined.
-fn edge_root(value_at: &impl Fn([i32; 3]) -> f32, n0: [i32; 3], n1: [i32; 3], axis: usize, iso: f32) -> f64 {
+fn edge_root(value_at: &mut impl FnMut([i32; 3]) -> f32, n0: [i32; 3], n1: [i32; 3], axis: usize, iso: f32) -> f64 {
     let (x0, x1) = (value_at(n0) as f64, value_at(n1) as f64);
     let iso = iso as f64;
     let linear = (iso - x0) / (x1 - x0);
@@ -952,15 +1034,15 @@ mod tests {
     #[test]
     fn edge_root_is_exact_for_linear_and_quadratic_profiles() {
         // Linear along x: root where it crosses.
-        let lin = |n: [i32; 3]| n[0] as f32 - 0.3;
-        let t = edge_root(&lin, [0, 0, 0], [1, 0, 0], 0, 0.0);
+        let mut lin = |n: [i32; 3]| n[0] as f32 - 0.3;
+        let t = edge_root(&mut lin, [0, 0, 0], [1, 0, 0], 0, 0.0);
         assert!((t - 0.3).abs() < 1e-6, "{t}");
         // A parabola x² − 0.5 sampled at nodes: central slopes are exact for it.
-        let quad = |n: [i32; 3]| (n[0] as f32).powi(2) - 0.5;
-        let t = edge_root(&quad, [0, 0, 0], [1, 0, 0], 0, 0.0);
+        let mut quad = |n: [i32; 3]| (n[0] as f32).powi(2) - 0.5;
+        let t = edge_root(&mut quad, [0, 0, 0], [1, 0, 0], 0, 0.0);
         assert!((t - 0.5f64.sqrt()).abs() < 1e-3, "{t}");
         // Missing neighbours fall back to linear interpolation.
-        let holey = |n: [i32; 3]| if n[0] < 0 || n[0] > 1 { f32::NAN } else { n[0] as f32 - 0.25 };
-        assert!((edge_root(&holey, [0, 0, 0], [1, 0, 0], 0, 0.0) - 0.25).abs() < 1e-6);
+        let mut holey = |n: [i32; 3]| if n[0] < 0 || n[0] > 1 { f32::NAN } else { n[0] as f32 - 0.25 };
+        assert!((edge_root(&mut holey, [0, 0, 0], [1, 0, 0], 0, 0.0) - 0.25).abs() < 1e-6);
     }
 }

@@ -228,21 +228,30 @@ pub(crate) fn prolong(coarse_layout: &Layout, coarse: &[f32], fine_layout: &Layo
             // Parents of fine nodes 8fb .. 8fb+7 are coarse nodes 4fb .. 4fb+4.
             let lo = [4 * fb[0], 4 * fb[1], 4 * fb[2]];
             coarse_layout.gather_box(coarse, lo, [5, 5, 5], fill, buf);
-            for l in 0..BLOCK_NODES {
-                let c = [(l & 7) as usize, ((l >> 3) & 7) as usize, (l >> 6) as usize];
-                let mut acc = 0.0f32;
-                let (x0, y0, z0) = (c[0] / 2, c[1] / 2, c[2] / 2);
-                let xs: &[(usize, f32)] = if c[0] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
-                let ys: &[(usize, f32)] = if c[1] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
-                let zs: &[(usize, f32)] = if c[2] & 1 == 0 { &[(0, 1.0)] } else { &[(0, 0.5), (1, 0.5)] };
-                for &(dz, wz) in zs {
-                    for &(dy, wy) in ys {
-                        for &(dx, wx) in xs {
-                            acc += wx * wy * wz * buf[(x0 + dx) + 5 * (y0 + dy) + 25 * (z0 + dz)];
-                        }
+            // Separably, axis by axis: fine node c takes coarse c/2 (even c) or the mean of
+            // c/2 and c/2 + 1 (odd c).
+            let refine = |src: &[f32], stride: usize, c: usize| -> f32 {
+                let x0 = c / 2;
+                if c & 1 == 0 { src[x0 * stride] } else { 0.5 * src[x0 * stride] + 0.5 * src[(x0 + 1) * stride] }
+            };
+            let mut t1 = [0.0f32; 5 * 5 * 8];
+            for zy in 0..25 {
+                for x in 0..8 {
+                    t1[zy * 8 + x] = refine(&buf[zy * 5..], 1, x);
+                }
+            }
+            let mut t2 = [0.0f32; 5 * 8 * 8];
+            for z in 0..5 {
+                for y in 0..8 {
+                    for x in 0..8 {
+                        t2[z * 64 + y * 8 + x] = refine(&t1[z * 40 + x..], 8, y);
                     }
                 }
-                out[l] = acc;
+            }
+            for z in 0..8 {
+                for yx in 0..64 {
+                    out[z * 64 + yx] = refine(&t2[yx..], 64, z);
+                }
             }
         },
     );
@@ -260,19 +269,28 @@ pub(crate) fn restrict(fine_layout: &Layout, fine: &[f32], coarse_layout: &Layou
             // Coarse nodes 8cb .. 8cb+7 gather fine nodes 16cb-1 .. 16cb+15.
             let lo = [16 * cb[0] - 1, 16 * cb[1] - 1, 16 * cb[2] - 1];
             fine_layout.gather_box(fine, lo, [17, 17, 17], 0.0, buf);
-            const W: [f32; 3] = [0.5, 1.0, 0.5];
-            for l in 0..BLOCK_NODES {
-                let c = [(l & 7) as usize, ((l >> 3) & 7) as usize, (l >> 6) as usize];
-                let mut acc = 0.0f32;
-                for (kz, wz) in W.iter().enumerate() {
-                    for (ky, wy) in W.iter().enumerate() {
-                        let row = (2 * c[1] + ky) * 17 + (2 * c[2] + kz) * 289;
-                        for (kx, wx) in W.iter().enumerate() {
-                            acc += wx * wy * wz * buf[row + 2 * c[0] + kx];
-                        }
+            // Separably, axis by axis: coarse c gathers ½ 1 ½ of fine 2c-1 ..= 2c+1.
+            let gather = |src: &[f32], stride: usize, c: usize| -> f32 {
+                0.5 * src[2 * c * stride] + src[(2 * c + 1) * stride] + 0.5 * src[(2 * c + 2) * stride]
+            };
+            let mut t1 = vec![0.0f32; 17 * 17 * 8];
+            for zy in 0..17 * 17 {
+                for x in 0..8 {
+                    t1[zy * 8 + x] = gather(&buf[zy * 17..], 1, x);
+                }
+            }
+            let mut t2 = [0.0f32; 17 * 8 * 8];
+            for z in 0..17 {
+                for y in 0..8 {
+                    for x in 0..8 {
+                        t2[z * 64 + y * 8 + x] = gather(&t1[z * 136 + x..], 8, y);
                     }
                 }
-                out[l] = acc;
+            }
+            for z in 0..8 {
+                for yx in 0..64 {
+                    out[z * 64 + yx] = gather(&t2[yx..], 64, z);
+                }
             }
         },
     );
@@ -335,21 +353,31 @@ pub(crate) fn prolong_cells(coarse_layout: &Layout, coarse: &[f32], fine_layout:
             // Fine cells 8fb .. 8fb+7 draw on coarse cells 4fb-1 .. 4fb+4.
             let lo = [4 * fb[0] - 1, 4 * fb[1] - 1, 4 * fb[2] - 1];
             coarse_layout.gather_box(coarse, lo, [6, 6, 6], 0.0, buf);
-            let taps = |l: usize| -> [(usize, f32); 2] {
+            // Separably, axis by axis: fine cell l is ¾ of buffer cell l/2 + 1 plus ¼ of its
+            // neighbour on l's side.
+            let refine = |src: &[f32], stride: usize, l: usize| -> f32 {
                 let p = (l >> 1) + 1;
-                [(p, 0.75), (if l & 1 == 1 { p + 1 } else { p - 1 }, 0.25)]
+                let q = if l & 1 == 1 { p + 1 } else { p - 1 };
+                0.75 * src[p * stride] + 0.25 * src[q * stride]
             };
-            for l in 0..BLOCK_NODES {
-                let (tx, ty, tz) = (taps(l & 7), taps((l >> 3) & 7), taps(l >> 6));
-                let mut acc = 0.0f32;
-                for &(z, wz) in &tz {
-                    for &(y, wy) in &ty {
-                        for &(x, wx) in &tx {
-                            acc += wx * wy * wz * buf[x + 6 * y + 36 * z];
-                        }
+            let mut t1 = [0.0f32; 6 * 6 * 8];
+            for zy in 0..36 {
+                for x in 0..8 {
+                    t1[zy * 8 + x] = refine(&buf[zy * 6..], 1, x);
+                }
+            }
+            let mut t2 = [0.0f32; 6 * 8 * 8];
+            for z in 0..6 {
+                for y in 0..8 {
+                    for x in 0..8 {
+                        t2[z * 64 + y * 8 + x] = refine(&t1[z * 48 + x..], 8, y);
                     }
                 }
-                out[l] = acc;
+            }
+            for z in 0..8 {
+                for yx in 0..64 {
+                    out[z * 64 + yx] = refine(&t2[yx..], 64, z);
+                }
             }
         },
     );

@@ -30,6 +30,23 @@ struct BlockSample {
     coef: f32,
 }
 
+/// The screening of all samples in one cell, seen from one block: `matrix[8k + j] =
+/// Σ_samples coef w_k w_j`.
+#[derive(Clone, Copy)]
+struct BlockCell {
+    halo_min: u16,
+    local_min: i16,
+    inside: u8,
+    matrix: [f32; 64],
+}
+
+/// Samples per block (CSR, samples in index order within a block), or, where cells hold
+/// several samples each (the coarse levels), their per-cell matrices.
+enum Screening {
+    Samples { start: Vec<u32>, samples: Vec<BlockSample> },
+    Cells { start: Vec<u32>, cells: Vec<BlockCell> },
+}
+
 /// Halo offsets of the 8 corners of a cell (corner `k` = `x + 2y + 4z`).
 const CORNER_OFFSETS: [usize; 8] = [0, 1, HALO, HALO + 1, HALO * HALO, HALO * HALO + 1, HALO * HALO + HALO, HALO * HALO + HALO + 1];
 /// Local-index offsets of the 8 corners of a cell within a block.
@@ -42,9 +59,7 @@ pub(crate) struct Operator<'a> {
     any_active: Vec<bool>,
     stencils: &'a [[f32; 27]; 8],
     active: &'a [bool],
-    /// Samples per block (CSR, samples in index order within a block).
-    sample_start: Vec<u32>,
-    samples: Vec<BlockSample>,
+    screening: Screening,
 }
 
 impl<'a> Operator<'a> {
@@ -96,6 +111,7 @@ impl<'a> Operator<'a> {
         }
         pairs.sort_unstable();
         let mut sample_start = vec![0u32; n_blocks + 1];
+        // `sample_start` becomes the CSR offsets of `samples` by block.
         for &(b, _) in &pairs {
             sample_start[b as usize + 1] += 1;
         }
@@ -121,7 +137,8 @@ impl<'a> Operator<'a> {
                 BlockSample { halo_min: (h[0] + HALO * h[1] + HALO * HALO * h[2]) as u16, local_min, inside, weights: corner_weights[i], coef: coef[i] }
             })
             .collect();
-        Operator { layout, neighbours, touches_boundary, any_active, stencils, active, sample_start, samples }
+        let screening = aggregate_cells(sample_start, samples);
+        Operator { layout, neighbours, touches_boundary, any_active, stencils, active, screening }
     }
 
     /// Copies block `bi`'s nodes and their one-node halo (0 where unallocated) into `buf`.
@@ -216,13 +233,29 @@ impl<'a> Operator<'a> {
                             }
                         }
                     }
-                    let range = self.sample_start[bi] as usize..self.sample_start[bi + 1] as usize;
-                    for smp in &self.samples[range] {
-                        let h = smp.halo_min as usize;
-                        let v: f32 = (0..8).map(|k| smp.weights[k] * buf[h + CORNER_OFFSETS[k]]).sum();
-                        for k in 0..8 {
-                            if smp.inside & (1 << k) != 0 {
-                                out[(smp.local_min + LOCAL_OFFSETS[k]) as usize] += smp.coef * smp.weights[k] * v;
+                    match &self.screening {
+                        Screening::Samples { start, samples } => {
+                            for smp in &samples[start[bi] as usize..start[bi + 1] as usize] {
+                                let h = smp.halo_min as usize;
+                                let v: f32 = (0..8).map(|k| smp.weights[k] * buf[h + CORNER_OFFSETS[k]]).sum();
+                                for k in 0..8 {
+                                    if smp.inside & (1 << k) != 0 {
+                                        out[(smp.local_min + LOCAL_OFFSETS[k]) as usize] += smp.coef * smp.weights[k] * v;
+                                    }
+                                }
+                            }
+                        }
+                        Screening::Cells { start, cells } => {
+                            for cell in &cells[start[bi] as usize..start[bi + 1] as usize] {
+                                let h = cell.halo_min as usize;
+                                let p: [f32; 8] = std::array::from_fn(|j| buf[h + CORNER_OFFSETS[j]]);
+                                for k in 0..8 {
+                                    if cell.inside & (1 << k) != 0 {
+                                        let row = &cell.matrix[8 * k..8 * k + 8];
+                                        let v: f32 = (0..8).map(|j| row[j] * p[j]).sum();
+                                        out[(cell.local_min + LOCAL_OFFSETS[k]) as usize] += v;
+                                    }
+                                }
                             }
                         }
                     }
@@ -233,6 +266,47 @@ impl<'a> Operator<'a> {
             .collect();
         partial.iter().sum()
     }
+}
+
+/// Per-cell screening matrices where the samples share cells (at least 4 samples per cell
+/// on average, i.e. the coarse levels), else the samples themselves.
+fn aggregate_cells(start: Vec<u32>, samples: Vec<BlockSample>) -> Screening {
+    let n_blocks = start.len() - 1;
+    let mut order: Vec<u32> = (0..samples.len() as u32).collect();
+    // Within a block: by cell, then by sample index (deterministic sums).
+    for b in 0..n_blocks {
+        order[start[b] as usize..start[b + 1] as usize].sort_by_key(|&i| (samples[i as usize].halo_min, i));
+    }
+    let mut n_cells = 0usize;
+    for b in 0..n_blocks {
+        let range = &order[start[b] as usize..start[b + 1] as usize];
+        n_cells += range.iter().enumerate().filter(|&(k, &i)| k == 0 || samples[range[k - 1] as usize].halo_min != samples[i as usize].halo_min).count();
+    }
+    if samples.len() < 4 * n_cells {
+        return Screening::Samples { start, samples };
+    }
+    let mut cell_start = vec![0u32; n_blocks + 1];
+    let mut cells: Vec<BlockCell> = Vec::with_capacity(n_cells);
+    for b in 0..n_blocks {
+        let range = &order[start[b] as usize..start[b + 1] as usize];
+        let mut k = 0;
+        while k < range.len() {
+            let first = &samples[range[k] as usize];
+            let mut matrix = [0.0f64; 64];
+            while k < range.len() && samples[range[k] as usize].halo_min == first.halo_min {
+                let smp = &samples[range[k] as usize];
+                for r in 0..8 {
+                    for c in 0..8 {
+                        matrix[8 * r + c] += smp.coef as f64 * smp.weights[r] as f64 * smp.weights[c] as f64;
+                    }
+                }
+                k += 1;
+            }
+            cells.push(BlockCell { halo_min: first.halo_min, local_min: first.local_min, inside: first.inside, matrix: matrix.map(|m| m as f32) });
+        }
+        cell_start[b + 1] = cells.len() as u32;
+    }
+    Screening::Cells { start: cell_start, cells }
 }
 
 /// Jacobi-preconditioned CG on `op` from `x = 0`; stops after `max_iters` or when the residual

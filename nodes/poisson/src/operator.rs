@@ -309,13 +309,17 @@ fn aggregate_cells(start: Vec<u32>, samples: Vec<BlockSample>) -> Screening {
     Screening::Cells { start: cell_start, cells }
 }
 
-/// Jacobi-preconditioned CG on `op` from `x = 0`; stops after `max_iters` or when the residual
-/// has dropped by `rel_tol`. Consumes the right-hand side (it becomes the residual).
-pub(crate) fn conjugate_gradient(op: &Operator<'_>, diag: &[f32], rhs: Vec<f32>, max_iters: usize, rel_tol: f64) -> Vec<f32> {
+/// Jacobi-preconditioned CG on `op` for `op y = rhs` from `y = 0`, accumulated straight into
+/// `x` (`x += y`); stops after `max_iters` or when the residual has dropped by `rel_tol`.
+/// Consumes the right-hand side (it becomes the residual) and the diagonal (it becomes its
+/// inverse), so that the finest level holds no extra vectors.
+pub(crate) fn conjugate_gradient(op: &Operator<'_>, mut diag: Vec<f32>, rhs: Vec<f32>, x: &mut [f32], max_iters: usize, rel_tol: f64) {
     let n = rhs.len();
-    let mut x = vec![0.0f32; n];
     let mut r = rhs;
-    let precondition = |r: f32, d: f32| if d > 0.0 { r / d } else { 0.0 };
+    // Jacobi: z = r / diag (0 where the diagonal vanishes), as a multiplication.
+    diag.par_iter_mut().for_each(|d| *d = if *d > 0.0 { 1.0 / *d } else { 0.0 });
+    let diag = &diag[..];
+    let precondition = |r: f32, inv_d: f32| r * inv_d;
     let mut p: Vec<f32> = r.par_iter().zip(diag).map(|(&r, &d)| precondition(r, d)).collect();
     let block_sums = |f: &(dyn Fn(usize) -> f64 + Sync)| -> f64 { (0..n / BLOCK_NODES).into_par_iter().map(f).collect::<Vec<f64>>().iter().sum() };
     let dot_block = |bi: usize, a: &[f32], b: &[f32]| -> f64 {
@@ -325,7 +329,7 @@ pub(crate) fn conjugate_gradient(op: &Operator<'_>, diag: &[f32], rhs: Vec<f32>,
     let mut rz = block_sums(&|bi| dot_block(bi, &r, &p));
     let r0 = block_sums(&|bi| dot_block(bi, &r, &r)).sqrt();
     if r0 == 0.0 {
-        return x;
+        return;
     }
     let mut q = vec![0.0f32; n];
     for _ in 0..max_iters {
@@ -361,5 +365,4 @@ pub(crate) fn conjugate_gradient(op: &Operator<'_>, diag: &[f32], rhs: Vec<f32>,
         rz = rz_next;
         p.par_iter_mut().zip(&r).zip(diag).for_each(|((p, &r), &d)| *p = precondition(r, d) + beta * *p);
     }
-    x
 }

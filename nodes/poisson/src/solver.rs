@@ -458,12 +458,11 @@ pub fn reconstruct(
             }
         }
         let max_iters = if li == 0 { 300 } else { settings.iterations as usize };
-        let x = conjugate_gradient(&op, &diag, rhs, max_iters, if li == 0 { 1e-6 } else { 1e-5 });
+        // The correction goes straight into `field` (NaN stays NaN where the coarser sum is
+        // undefined).
+        conjugate_gradient(&op, diag, rhs, &mut field, max_iters, if li == 0 { 1e-6 } else { 1e-5 });
         drop(op);
-        drop(diag);
         n_unknowns += active.iter().filter(|&&a| a).count();
-        field.par_iter_mut().zip(&x).for_each(|(f, &x)| *f += x);
-        drop(x);
         if li == 0 && settings.point_weight == 0.0 {
             // Unscreened, the Neumann system fixes χ only up to a constant (the coarse CG picks
             // one at random); finer levels cannot change it. Shift the samples' mean to 0 so
@@ -563,21 +562,19 @@ fn hat_spline_integrals() -> ([f64; 4], [f64; 4]) {
 /// `v_layout` (same level).
 fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> Vec<f32> {
     let (m, d) = hat_spline_integrals();
-    // Stencil over cell offsets c − n = −2 ..= 1 per axis: h² D(axis) M M.
-    let stencil: [[f32; 64]; 3] = std::array::from_fn(|axis| {
-        std::array::from_fn(|o| {
-            let k = [o % 4, (o / 4) % 4, o / 16];
-            let mut val = h * h;
-            for a in 0..3 {
-                val *= if a == axis { d[k[a]] } else { m[k[a]] };
-            }
-            val as f32
+    // Per axis of the field, the 1-D taps over cell offsets c − n = −2 ..= 1 along each grid
+    // axis: D along the field's axis, M along the others, h² folded into the z taps. The
+    // stencil h² D M M is separable, so it runs axis by axis.
+    let taps: [[[f32; 4]; 3]; 3] = std::array::from_fn(|axis| {
+        std::array::from_fn(|a| {
+            let scale = if a == 2 { h * h } else { 1.0 };
+            std::array::from_fn(|k| (scale * if a == axis { d[k] } else { m[k] }) as f32)
         })
     });
     let mut out = vec![0.0f32; layout.n_slots()];
     out.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
-        || vec![0.0f32; 11 * 11 * 11],
-        |buf, (bi, out)| {
+        || (vec![0.0f32; 11 * 11 * 11], vec![0.0f32; 11 * 11 * 8], vec![0.0f32; 11 * 8 * 8]),
+        |(buf, t1, t2), (bi, out)| {
             let b = layout.blocks[bi];
             let lo = [b[0] * 8 - 2, b[1] * 8 - 2, b[2] * 8 - 2];
             for axis in 0..3 {
@@ -585,25 +582,26 @@ fn divergence(v_layout: &Layout, v: &[Vec<f32>; 3], layout: &Layout, h: f64) -> 
                 if buf.iter().all(|&x| x == 0.0) {
                     continue;
                 }
-                let st = &stencil[axis];
-                // Row by row, 8 nodes at a time (each node sums its taps in the same order).
-                for z in 0..8 {
+                let [tx, ty, tz] = &taps[axis];
+                for zy in 0..11 * 11 {
+                    let row = &buf[zy * 11..zy * 11 + 11];
+                    for x in 0..8 {
+                        t1[zy * 8 + x] = tx[0] * row[x] + tx[1] * row[x + 1] + tx[2] * row[x + 2] + tx[3] * row[x + 3];
+                    }
+                }
+                for z in 0..11 {
                     for y in 0..8 {
-                        let mut acc = [0.0f32; 8];
-                        let mut o = 0;
-                        for dz in 0..4 {
-                            for dy in 0..4 {
-                                let row = &buf[11 * (y + dy) + 121 * (z + dz)..][..11];
-                                let (s0, s1, s2, s3) = (st[o], st[o + 1], st[o + 2], st[o + 3]);
-                                for x in 0..8 {
-                                    acc[x] += s0 * row[x] + s1 * row[x + 1] + s2 * row[x + 2] + s3 * row[x + 3];
-                                }
-                                o += 4;
-                            }
-                        }
+                        let at = |k: usize| &t1[(z * 11 + y + k) * 8..][..8];
+                        let (r0, r1, r2, r3) = (at(0), at(1), at(2), at(3));
                         for x in 0..8 {
-                            out[8 * y + 64 * z + x] += acc[x];
+                            t2[(z * 8 + y) * 8 + x] = ty[0] * r0[x] + ty[1] * r1[x] + ty[2] * r2[x] + ty[3] * r3[x];
                         }
+                    }
+                }
+                for z in 0..8 {
+                    for yx in 0..64 {
+                        let at = |k: usize| t2[(z + k) * 64 + yx];
+                        out[z * 64 + yx] += tz[0] * at(0) + tz[1] * at(1) + tz[2] * at(2) + tz[3] * at(3);
                     }
                 }
             }

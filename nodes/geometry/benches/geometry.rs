@@ -1,6 +1,8 @@
 //! Benchmarks at the real sizes: marching cubes at 256³ and 512³ on a blob-figure field
 //! (the same field `mc_peers.py` hands to PyMCubes, scikit-image and VTK Flying Edges),
-//! P2S of 100k points against a 20k-face mesh, and decimation of a 256³ MC mesh to 50k faces.
+//! P2S of 100k points against a 20k-face mesh, and decimation of the 256³ and 512³ MC meshes
+//! (129k and ~520k faces) to 50k faces. (ECON_EX's depth-10 Poisson output, 2.42 M faces, is
+//! timed by `examples/decimate_file.rs`; the README has both.)
 
 use std::sync::OnceLock;
 
@@ -96,8 +98,8 @@ fn p2s_100k_points_against_20k_faces_including_bvh_build(bencher: divan::Bencher
     });
 }
 
-#[divan::bench(sample_count = 5)]
-fn decimate_256_cubed_marching_cubes_mesh_to_50k_faces(bencher: divan::Bencher) {
-    let mesh = marching_cubes(view(256), 0.0, InsideIs::Below).unwrap();
+#[divan::bench(args = [256, 512], sample_count = 5)]
+fn decimate_marching_cubes_mesh_to_50k_faces(bencher: divan::Bencher, n: usize) {
+    let mesh = marching_cubes(view(n), 0.0, InsideIs::Below).unwrap();
     bencher.bench(|| decimate(&mesh, 50_000).unwrap());
 }

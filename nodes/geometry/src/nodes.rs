@@ -154,7 +154,7 @@ impl Params for DecimateParams {
 pub struct DecimateNode;
 impl Node for DecimateNode {
     const KIND: &'static str = "mesh.decimate";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Quadric-error edge-collapse decimation to a target face count; keeps closed manifolds closed and manifold.";
     type Params = DecimateParams;
     fn inputs() -> Vec<PortSpec> {

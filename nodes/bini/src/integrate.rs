@@ -477,11 +477,17 @@ pub struct DbiniWeights {
     pub lambda_silhouette: f64,
     /// λ_nB: back normal term, in the energy only (as the reference).
     pub lambda_back_normal: f64,
+    /// Scale σ (pixels) of a robust (Cauchy) depth prior, 0 = ECON's quadratic prior. With
+    /// σ > 0 the prior term is `λ_d σ² ln(1 + r²/σ²)` of the residual `r = z − prior`, solved
+    /// by IRLS like the normal terms: each iteration weights pixel i's prior by
+    /// `λ_d / (1 + r_i²/σ²)`, so the body stops pulling where the integrated surface lies far
+    /// from it (loose garments) and pulls as before where it is close (tight clothes).
+    pub prior_robust_px: f64,
 }
 
 impl Default for DbiniWeights {
     fn default() -> Self {
-        DbiniWeights { lambda_depth: 1e-4, lambda_silhouette: 1e-6, lambda_back_normal: 1.0 }
+        DbiniWeights { lambda_depth: 1e-4, lambda_silhouette: 1e-6, lambda_back_normal: 1.0, prior_robust_px: 0.0 }
     }
 }
 
@@ -507,8 +513,8 @@ pub fn dbini(
             return Err(IntegrationError::InvalidInput("depth prior does not cover the mask pixels".into()));
         }
     }
-    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal } = *lambdas;
-    for (name, v) in [("λ_d", lambda_depth), ("λ_s", lambda_silhouette), ("λ_nB", lambda_back_normal)] {
+    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal, prior_robust_px } = *lambdas;
+    for (name, v) in [("λ_d", lambda_depth), ("λ_s", lambda_silhouette), ("λ_nB", lambda_back_normal), ("σ_prior", prior_robust_px)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(IntegrationError::InvalidInput(format!("{name} must be finite and ≥ 0")));
         }
@@ -520,26 +526,36 @@ pub fn dbini(
             op.weight[i][SLOT_PARTNER] = lambda_silhouette;
             op.weight[n + i][SLOT_PARTNER] = lambda_silhouette;
         }
-        if prior_front.valid[i] {
-            op.shift[i] = lambda_depth;
-        }
-        if prior_back.valid[i] {
-            op.shift[n + i] = lambda_depth;
-        }
     }
+    // Per-pixel prior weights, front pixels then back (0 where there is no prior).
+    let mut prior_weight: Vec<f64> = (0..2 * n)
+        .map(|j| {
+            let valid = if j < n { prior_front.valid[j] } else { prior_back.valid[j - n] };
+            if valid { lambda_depth } else { 0.0 }
+        })
+        .collect();
+    let prior_value = |j: usize| if j < n { prior_front.value[j] } else { prior_back.value[j - n] };
+    // The prior's energy at residual r: quadratic, or (once `robust`) Cauchy with scale σ.
+    let prior_energy = |r: f64, robust: bool| {
+        if robust {
+            prior_robust_px * prior_robust_px * (r * r / (prior_robust_px * prior_robust_px)).ln_1p()
+        } else {
+            r * r
+        }
+    };
     let mut rhs = vec![0.0; 2 * n];
     let mut w_front = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
     let mut w_back = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
     let mut z = vec![0.0; 2 * n];
-    let extra_energy = |z: &[f64]| {
+    let extra_energy = |z: &[f64], robust: bool| {
         chunked_sum(n, |range| {
             let mut e = 0.0;
             for i in range {
                 if prior_front.valid[i] {
-                    e += lambda_depth * (z[i] - prior_front.value[i]).powi(2);
+                    e += lambda_depth * prior_energy(z[i] - prior_front.value[i], robust);
                 }
                 if prior_back.valid[i] {
-                    e += lambda_depth * (z[n + i] - prior_back.value[i]).powi(2);
+                    e += lambda_depth * prior_energy(z[n + i] - prior_back.value[i], robust);
                 }
                 if boundary[i] {
                     e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
@@ -549,22 +565,25 @@ pub fn dbini(
         })
     };
     let half_b = |f: &NormalField| 0.5 * f.nx.iter().zip(&f.ny).map(|(x, y)| 2.0 * (x * x + y * y)).sum::<f64>();
-    let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z);
+    let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z, false);
+    // With a robust prior, ECON's quadratic problem is solved first and the Cauchy weights
+    // start from its converged surface (graduated non-convexity): started cold, pieces that the
+    // first smooth iterates misplace (a leg behind the other) lose their prior and stay put
+    // (measured on ECON_EX seed 0: Chamfer 1.24 cm cold vs 0.80 cm started from the quadratic).
+    let mut robust = false;
     let mut solver: Option<CgSolver> = None;
     let mut energies = Vec::new();
     let mut cg_iterations = 0;
     for iteration in 0..settings.max_iter {
+        op.shift.copy_from_slice(&prior_weight);
         assemble_side(grid, front, &w_front, 0, &mut op, &mut rhs);
         assemble_side(grid, back, &w_back, n, &mut op, &mut rhs);
         let (rhs_front, rhs_back) = rhs.split_at_mut(n);
+        let (weight_front, weight_back) = prior_weight.split_at(n);
         chunked2(rhs_front, rhs_back, |range, front_out, back_out| {
             for ((f, b), i) in front_out.iter_mut().zip(back_out.iter_mut()).zip(range) {
-                if prior_front.valid[i] {
-                    *f += lambda_depth * prior_front.value[i];
-                }
-                if prior_back.valid[i] {
-                    *b += lambda_depth * prior_back.value[i];
-                }
+                *f += weight_front[i] * prior_front.value[i];
+                *b += weight_back[i] * prior_back.value[i];
             }
             0.0
         });
@@ -575,10 +594,26 @@ pub fn dbini(
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);
         let e_back = update_weights(grid, back, &z[n..], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_back);
-        energy = e_front + lambda_back_normal * e_back + extra_energy(&z);
+        energy = e_front + lambda_back_normal * e_back + extra_energy(&z, robust);
         energies.push(energy);
-        if irls_converged(monitor, iteration, settings, energy_old, energy)? {
+        let converged = irls_converged(monitor, iteration, settings, energy_old, energy)?;
+        if converged && (robust || prior_robust_px == 0.0) {
             break;
+        }
+        // The robust stage starts once the quadratic one converges, or after half the
+        // iteration budget if it does not.
+        if prior_robust_px > 0.0 && !robust && (converged || 2 * (iteration + 1) >= settings.max_iter) {
+            robust = true;
+            energy = e_front + lambda_back_normal * e_back + extra_energy(&z, true);
+        }
+        if robust {
+            let inv_sigma2 = 1.0 / (prior_robust_px * prior_robust_px);
+            for (j, w) in prior_weight.iter_mut().enumerate() {
+                if *w > 0.0 {
+                    let r = z[j] - prior_value(j);
+                    *w = lambda_depth / (1.0 + r * r * inv_sigma2);
+                }
+            }
         }
     }
     Ok(IrlsResult { z, energies, cg_iterations })

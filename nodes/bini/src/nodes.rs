@@ -348,6 +348,10 @@ econ_engine::params! {
         lambda_back_normal: f64 = 1.0,
         /// Prior inflation in world units: front prior moved toward the camera, back prior away (ECON: 0.02).
         thickness: f64 = 0.02,
+        /// Scale of a robust (Cauchy) depth prior in world units; 0 = ECON's quadratic prior. With
+        /// a scale σ the body's pull on a pixel fades as 1 / (1 + r²/σ²) of the distance r between
+        /// the integrated surface and the prior, so loose garments are not dragged onto the body.
+        prior_robust_scale: f64 = 0.0,
         /// Drop pixels where the front depth is not in front of the back depth.
         cut_intersection: bool = true,
         /// Units of the output depths and meshes ("px" or "world"; world = width/2 px per unit, 256 at 512²).
@@ -366,6 +370,7 @@ impl Params for DbiniParams {
         non_negative(&mut p, "lambda_silhouette", self.lambda_silhouette);
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
+        non_negative(&mut p, "prior_robust_scale", self.prior_robust_scale);
         p.extend(choice_problems(&self.units, &self.preconditioner));
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
             p.push(ParamProblem::new("min_face_normal_z", "must be in [0, 1)"));
@@ -463,6 +468,7 @@ impl Node for DbiniNode {
             lambda_depth: params.lambda_depth,
             lambda_silhouette: params.lambda_silhouette,
             lambda_back_normal: params.lambda_back_normal,
+            prior_robust_px: params.prior_robust_scale * world_scale,
         };
         let mut monitor = irls_monitor(ctx);
         let result = dbini(&grid, &field_front, &field_back, &p_front, &p_back, &lambdas, &settings, &mut monitor)

@@ -250,3 +250,46 @@ fn dbini_gives_the_same_depths_for_any_thread_count() {
         assert!(other.z.iter().zip(&one.z).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads} threads: depths differ");
     }
 }
+
+/// d-BiNI with ECON's settings and the given weights; pooled absolute and offset-free errors.
+fn dbini_errors(s: &Synthetic, weights: &DbiniWeights) -> Errors {
+    let r = dbini(&s.grid, &s.front, &s.back, &s.prior_front, &s.prior_back, weights, &econ_settings(), &mut no_monitor())
+        .unwrap();
+    let n = s.grid.n_pixels();
+    pooled_errors(&[(&r.z[..n], &s.gt_front, 0.0), (&r.z[n..], &s.gt_back, 0.0)])
+}
+
+#[test]
+fn robust_prior_keeps_tight_surfaces_and_lets_loose_ones_leave_the_body() {
+    // σ = 0.01 world units at 512² (256 px per unit), the ECON graphs' setting.
+    let robust = DbiniWeights { prior_robust_px: 2.56, ..DbiniWeights::default() };
+    // Where the prior is right up to ECON's inflation, the robust prior changes little.
+    let mut s = synthetic(false);
+    let (quadratic_tight, robust_tight) = (dbini_errors(&s, &DbiniWeights::default()), dbini_errors(&s, &robust));
+    eprintln!(
+        "tight: quadratic abs/free {:.3}/{:.3}, robust {:.3}/{:.3}",
+        quadratic_tight.mae_abs, quadratic_tight.mae_free, robust_tight.mae_abs, robust_tight.mae_free
+    );
+    assert!(robust_tight.mae_free <= 0.50, "offset-free MAE {}", robust_tight.mae_free);
+    assert!(robust_tight.mae_abs <= quadratic_tight.mae_abs + 0.2, "{} vs {}", robust_tight.mae_abs, quadratic_tight.mae_abs);
+    // A loose garment: on the lower half of the mask the body lies 25 px inside the surface
+    // on both sides (front prior farther from the camera, back prior nearer).
+    let rows: Vec<u32> = s.grid.pixels.iter().map(|&(row, _)| row).collect();
+    let mut sorted = rows.clone();
+    sorted.sort_unstable();
+    let median_row = sorted[sorted.len() / 2];
+    for (i, &row) in rows.iter().enumerate() {
+        if row > median_row {
+            s.prior_front.value[i] += 25.0;
+            s.prior_back.value[i] -= 25.0;
+        }
+    }
+    let (quadratic_loose, robust_loose) = (dbini_errors(&s, &DbiniWeights::default()), dbini_errors(&s, &robust));
+    eprintln!(
+        "loose: quadratic abs/free {:.3}/{:.3}, robust {:.3}/{:.3}",
+        quadratic_loose.mae_abs, quadratic_loose.mae_free, robust_loose.mae_abs, robust_loose.mae_free
+    );
+    // Measured: absolute 16.2 → 10.2 px, offset-free 8.5 → 5.7 px.
+    assert!(robust_loose.mae_abs < 0.75 * quadratic_loose.mae_abs, "{} vs {}", robust_loose.mae_abs, quadratic_loose.mae_abs);
+    assert!(robust_loose.mae_free < 0.75 * quadratic_loose.mae_free, "{} vs {}", robust_loose.mae_free, quadratic_loose.mae_free);
+}

@@ -234,25 +234,7 @@ pub(crate) fn prolong(coarse_layout: &Layout, coarse: &[f32], fine_layout: &Layo
                 let x0 = c / 2;
                 if c & 1 == 0 { src[x0 * stride] } else { 0.5 * src[x0 * stride] + 0.5 * src[(x0 + 1) * stride] }
             };
-            let mut t1 = [0.0f32; 5 * 5 * 8];
-            for zy in 0..25 {
-                for x in 0..8 {
-                    t1[zy * 8 + x] = refine(&buf[zy * 5..], 1, x);
-                }
-            }
-            let mut t2 = [0.0f32; 5 * 8 * 8];
-            for z in 0..5 {
-                for y in 0..8 {
-                    for x in 0..8 {
-                        t2[z * 64 + y * 8 + x] = refine(&t1[z * 40 + x..], 8, y);
-                    }
-                }
-            }
-            for z in 0..8 {
-                for yx in 0..64 {
-                    out[z * 64 + yx] = refine(&t2[yx..], 64, z);
-                }
-            }
+            refine_box_to_block(buf, 5, refine, out);
         },
     );
     fine
@@ -360,26 +342,34 @@ pub(crate) fn prolong_cells(coarse_layout: &Layout, coarse: &[f32], fine_layout:
                 let q = if l & 1 == 1 { p + 1 } else { p - 1 };
                 0.75 * src[p * stride] + 0.25 * src[q * stride]
             };
-            let mut t1 = [0.0f32; 6 * 6 * 8];
-            for zy in 0..36 {
-                for x in 0..8 {
-                    t1[zy * 8 + x] = refine(&buf[zy * 6..], 1, x);
-                }
-            }
-            let mut t2 = [0.0f32; 6 * 8 * 8];
-            for z in 0..6 {
-                for y in 0..8 {
-                    for x in 0..8 {
-                        t2[z * 64 + y * 8 + x] = refine(&t1[z * 48 + x..], 8, y);
-                    }
-                }
-            }
-            for z in 0..8 {
-                for yx in 0..64 {
-                    out[z * 64 + yx] = refine(&t2[yx..], 64, z);
-                }
-            }
+            refine_box_to_block(buf, 6, refine, out);
         },
     );
     fine
+}
+
+/// Applies a 1-D refinement rule separably (x, then y, then z) to a gathered `n³` box (x
+/// fastest, `n` ≤ 6), filling the 8³ fine block `out`. `refine(src, stride, c)` gives fine
+/// coordinate `c` from the coarse values `src[0], src[stride], …` along one axis.
+fn refine_box_to_block(buf: &[f32], n: usize, refine: impl Fn(&[f32], usize, usize) -> f32, out: &mut [f32]) {
+    debug_assert!(n <= 6 && buf.len() >= n * n * n && out.len() == BLOCK_NODES);
+    let mut t1 = [0.0f32; 6 * 6 * 8];
+    for zy in 0..n * n {
+        for x in 0..8 {
+            t1[zy * 8 + x] = refine(&buf[zy * n..], 1, x);
+        }
+    }
+    let mut t2 = [0.0f32; 6 * 8 * 8];
+    for z in 0..n {
+        for y in 0..8 {
+            for x in 0..8 {
+                t2[z * 64 + y * 8 + x] = refine(&t1[z * 8 * n + x..], 8, y);
+            }
+        }
+    }
+    for z in 0..8 {
+        for yx in 0..64 {
+            out[z * 64 + yx] = refine(&t2[yx..], 64, z);
+        }
+    }
 }

@@ -75,10 +75,10 @@ impl Layout {
         let l = slot % BLOCK_NODES;
         [b[0] * BLOCK + (l & 7) as i32, b[1] * BLOCK + ((l >> 3) & 7) as i32, b[2] * BLOCK + (l >> 6) as i32]
     }
-    /// Copies the box of nodes `lo .. lo + size` of `field` into `out` (x fastest),
-    /// writing `fill` for nodes whose block is not allocated. Each block the box overlaps is
-    /// looked up once and copied row by row.
-    pub fn gather_box(&self, field: &[f32], lo: [i32; 3], size: [usize; 3], fill: f32, out: &mut [f32]) {
+    /// Walks the box of nodes `lo .. lo + size` (x fastest) as x-runs that stay inside one
+    /// block: `run(offset in the box, first slot or None if the block is not allocated, length)`.
+    /// Each block the box overlaps is looked up once.
+    fn box_runs(&self, lo: [i32; 3], size: [usize; 3], mut run: impl FnMut(usize, Option<usize>, usize)) {
         let segs: [Segments; 3] = std::array::from_fn(|a| Segments::new(lo[a], size[a]));
         let (sx, sy) = (size[0], size[0] * size[1]);
         for &(bz, lz, nz, oz) in segs[2].as_slice() {
@@ -88,19 +88,21 @@ impl Layout {
                     for z in 0..nz {
                         for y in 0..ny {
                             let o = (oz + z) * sy + (oy + y) * sx + ox;
-                            let dst = &mut out[o..o + nx];
-                            match block {
-                                Some(i) => {
-                                    let src = i as usize * BLOCK_NODES + (lz + z) * 64 + (ly + y) * 8 + lx;
-                                    dst.copy_from_slice(&field[src..src + nx]);
-                                }
-                                None => dst.fill(fill),
-                            }
+                            let first = block.map(|i| i as usize * BLOCK_NODES + (lz + z) * 64 + (ly + y) * 8 + lx);
+                            run(o, first, nx);
                         }
                     }
                 }
             }
         }
+    }
+    /// Copies the box of nodes `lo .. lo + size` of `field` into `out` (x fastest),
+    /// writing `fill` for nodes whose block is not allocated, row by row.
+    pub fn gather_box(&self, field: &[f32], lo: [i32; 3], size: [usize; 3], fill: f32, out: &mut [f32]) {
+        self.box_runs(lo, size, |o, first, n| match first {
+            Some(src) => out[o..o + n].copy_from_slice(&field[src..src + n]),
+            None => out[o..o + n].fill(fill),
+        });
     }
 }
 
@@ -108,26 +110,11 @@ impl Layout {
     /// Slots of the nodes of the box `lo .. lo + size` (x fastest) into `out`, `u32::MAX`
     /// where the block is not allocated; one lookup per overlapped block.
     pub fn box_slots(&self, lo: [i32; 3], size: [usize; 3], out: &mut [u32]) {
-        let segs: [Segments; 3] = std::array::from_fn(|a| Segments::new(lo[a], size[a]));
-        let (sx, sy) = (size[0], size[0] * size[1]);
-        for &(bz, lz, nz, oz) in segs[2].as_slice() {
-            for &(by, ly, ny, oy) in segs[1].as_slice() {
-                for &(bx, lx, nx, ox) in segs[0].as_slice() {
-                    let block = if bx < 0 || by < 0 || bz < 0 { None } else { self.block_index([bx, by, bz]) };
-                    for z in 0..nz {
-                        for y in 0..ny {
-                            let o = (oz + z) * sy + (oy + y) * sx + ox;
-                            for x in 0..nx {
-                                out[o + x] = match block {
-                                    Some(i) => (i as usize * BLOCK_NODES + (lz + z) * 64 + (ly + y) * 8 + lx + x) as u32,
-                                    None => u32::MAX,
-                                };
-                            }
-                        }
-                    }
-                }
+        self.box_runs(lo, size, |o, first, n| {
+            for (x, slot) in out[o..o + n].iter_mut().enumerate() {
+                *slot = first.map_or(u32::MAX, |s| (s + x) as u32);
             }
-        }
+        });
     }
 }
 

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use econ_engine::cache::Store;
 use econ_engine::exec::{self, RunOptions};
-use econ_engine::graph::{Assignment, FsLoader};
+use econ_engine::graph::{Assignment, FsLoader, SnapshotLoader};
 use econ_engine::session::{self, Loaded};
 use econ_engine::{explain, sweep, NodeRegistry};
 
@@ -424,7 +424,8 @@ fn dispatch(cli: Cli) -> Result<i32> {
             if !quiet {
                 eprintln!("sweep {}: {} variants", sw.name, variants.len());
             }
-            let rows = session::run_sweep(&sw, &registry, &store, &FsLoader, &opts, &progress, &cancel, &out_dir)?;
+            // Variants read the graph files through one snapshot: editing them mid-sweep changes nothing.
+            let rows = session::run_sweep(&sw, &registry, &store, &SnapshotLoader::default(), &opts, &progress, &cancel, &out_dir)?;
             let n_failed = rows.iter().filter(|r| r.status != "ok").count();
             print!("{}", std::fs::read_to_string(out_dir.join("results.md"))?);
             eprintln!("{} variants, {} failed; results in {}", rows.len(), n_failed, out_dir.display());

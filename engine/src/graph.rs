@@ -26,6 +26,25 @@ impl SourceLoader for FsLoader {
     }
 }
 
+/// Reads each file from the file system once and serves that text ever after: every variant
+/// of a sweep sees the graph files as the first one read them, even if they are edited while
+/// the sweep runs (a half-finished edit would otherwise break the remaining variants).
+#[derive(Default)]
+pub struct SnapshotLoader {
+    files: std::sync::Mutex<BTreeMap<PathBuf, String>>,
+}
+impl SourceLoader for SnapshotLoader {
+    fn load(&self, path: &Path) -> std::io::Result<String> {
+        let mut files = self.files.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some(text) = files.get(path) {
+            return Ok(text.clone());
+        }
+        let text = std::fs::read_to_string(path)?;
+        files.insert(path.to_path_buf(), text.clone());
+        Ok(text)
+    }
+}
+
 #[derive(Debug, Clone)]
 struct RawInput {
     source: Option<String>,

@@ -258,3 +258,21 @@ fn changing_the_content_of_a_file_param_reruns_the_reader() {
     std::fs::write(dir.path().join("data.txt"), "world").unwrap();
     assert_eq!(run().ran(), ["f"]);
 }
+
+#[test]
+fn a_snapshot_loader_serves_the_text_it_first_read_even_after_the_file_changes() {
+    use econ_engine::graph::{SnapshotLoader, SourceLoader};
+    let dir = tempdir::TempDir::new("snapshot");
+    let path = dir.path().join("g.ron");
+    std::fs::write(&path, "(nodes: {})").unwrap();
+    let loader = SnapshotLoader::default();
+    assert_eq!(loader.load(&path).unwrap(), "(nodes: {})");
+    // An edit made while a sweep runs (here: half-written) is not seen by later variants.
+    std::fs::write(&path, "(nodes: {").unwrap();
+    assert_eq!(loader.load(&path).unwrap(), "(nodes: {})");
+    // A file it has never read is read from disk, and a missing one is an error.
+    let other = dir.path().join("h.ron");
+    std::fs::write(&other, "(nodes: { })").unwrap();
+    assert_eq!(loader.load(&other).unwrap(), "(nodes: { })");
+    assert!(loader.load(&dir.path().join("missing.ron")).is_err());
+}

@@ -360,3 +360,68 @@ fn refine_box_to_block(buf: &[f32], n: usize, refine: impl Fn(&[f32], usize, usi
         }
     }
 }
+
+/// The one-node box dilation of `mask` over the slots of `layout`: a node is set where it or
+/// any of its 26 neighbours is (neighbours in blocks that are not allocated count as unset).
+pub(crate) fn dilate_nodes(layout: &Layout, mask: &[bool]) -> Vec<bool> {
+    use rayon::prelude::*;
+    let mut dilated = vec![false; layout.n_slots()];
+    dilated.par_chunks_mut(BLOCK_NODES).enumerate().for_each_init(
+        || (vec![false; 10 * 10 * 10], vec![false; 10 * 10 * 8], vec![false; 10 * 8 * 8]),
+        |(buf, t1, t2), (bi, out)| {
+            let b = layout.blocks[bi];
+            // The block's nodes 8b .. 8b+7 with a one-node halo: 8b-1 .. 8b+8.
+            let lo = [b[0] * BLOCK - 1, b[1] * BLOCK - 1, b[2] * BLOCK - 1];
+            layout.box_runs(lo, [10, 10, 10], |o, first, n| match first {
+                Some(src) => buf[o..o + n].copy_from_slice(&mask[src..src + n]),
+                None => buf[o..o + n].fill(false),
+            });
+            if !buf.iter().any(|&m| m) {
+                return;
+            }
+            // Separably: along x, then y, then z, each node ORs itself and both neighbours.
+            for zy in 0..10 * 10 {
+                let row = &buf[zy * 10..zy * 10 + 10];
+                for x in 0..8 {
+                    t1[zy * 8 + x] = row[x] | row[x + 1] | row[x + 2];
+                }
+            }
+            for z in 0..10 {
+                for y in 0..8 {
+                    for x in 0..8 {
+                        let at = |k: usize| t1[(z * 10 + y + k) * 8 + x];
+                        t2[(z * 8 + y) * 8 + x] = at(0) | at(1) | at(2);
+                    }
+                }
+            }
+            for z in 0..8 {
+                for yx in 0..64 {
+                    out[z * 64 + yx] = t2[z * 64 + yx] | t2[(z + 1) * 64 + yx] | t2[(z + 2) * 64 + yx];
+                }
+            }
+        },
+    );
+    dilated
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dilating_a_node_sets_its_3x3x3_box_across_block_faces() {
+        // Two blocks side by side along x; the node sits on the first block's +x face.
+        let layout = layout_from(5, [[0, 0, 0], [1, 0, 0]]);
+        let mut mask = vec![false; layout.n_slots()];
+        let mut slot = [0u32];
+        layout.box_slots([7, 3, 0], [1, 1, 1], &mut slot);
+        mask[slot[0] as usize] = true;
+        let dilated = dilate_nodes(&layout, &mask);
+        let set: Vec<[i32; 3]> = (0..layout.n_slots()).filter(|&s| dilated[s]).map(|s| layout.node_of_slot(s)).collect();
+        // 3 × 3 × 2 nodes: z = −1 lies outside the domain (no block there).
+        assert_eq!(set.len(), 18, "{set:?}");
+        for n in &set {
+            assert!((6..=8).contains(&n[0]) && (2..=4).contains(&n[1]) && (0..=1).contains(&n[2]), "{n:?}");
+        }
+    }
+}

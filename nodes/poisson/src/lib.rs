@@ -132,7 +132,7 @@ pub struct PoissonNode;
 
 impl Node for PoissonNode {
     const KIND: &'static str = "poisson";
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     const DOC: &'static str = "Screened Poisson surface reconstruction (Kazhdan & Hoppe 2013): oriented points → closed, oriented, 2-manifold triangle mesh.";
     type Params = PoissonParams;
     fn inputs() -> Vec<PortSpec> {

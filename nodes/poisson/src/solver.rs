@@ -24,7 +24,7 @@ use rayon::prelude::*;
 
 use crate::extract::{cell_loops, edge_start};
 use crate::grid::{
-    child_cell_blocks, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, sort_dedup_coords,
+    child_cell_blocks, dilate_nodes, dilated_blocks, layout_from, parent_blocks, prolong, prolong_cells, reach_blocks, restrict, sort_dedup_coords,
     KeyMap, Layout, BLOCK_NODES,
 };
 use crate::operator::{conjugate_gradient, Operator};
@@ -263,6 +263,12 @@ pub fn reconstruct(
     drop(counts);
     let mean_splat_depth = splat_depths.iter().sum::<f64>() / n_points as f64;
     let total_area: f64 = areas.iter().sum();
+    // Each sample's normal goes wholly to the first level at which its neighbourhood holds at
+    // most `samples_per_node` samples per node, ⌈d⌉ (as PoissonRecon 18.75 does in effect).
+    // Splitting it linearly between ⌊d⌋ and ⌈d⌉ instead put most of the normal field one
+    // level too coarse whenever d sits just above an integer (human_200k at depth 10: d ≈ 9.1,
+    // so 91 % at depth 9), blurring it by a factor of two and costing 15 % of the accuracy.
+    let splat_levels: Vec<u32> = splat_depths.iter().map(|&d| (d.ceil() as u32).clamp(l0, depth)).collect();
 
     // Splat area-weighted normals at their depths as cell-centred quadratic B-splines (the
     // box filter convolved with itself three times, as in the 2006 paper) and refine them to
@@ -273,13 +279,7 @@ pub fn reconstruct(
             return Err(PoissonError::Cancelled);
         }
         let h = 1.0 / (1u64 << level) as f64;
-        let here: Vec<usize> = (0..n_points)
-            .filter(|&i| {
-                let d = splat_depths[i];
-                let fl = d.floor() as u32;
-                fl == level || (fl + 1 == level && d > fl as f64)
-            })
-            .collect();
+        let here: Vec<usize> = (0..n_points).filter(|&i| splat_levels[i] == level).collect();
         let here_units: Vec<[f64; 3]> = here.iter().map(|&i| units[i]).collect();
         let mut blocks = cell_point_blocks(&here_units, level);
         if let Some((coarse_layout, coarse)) = &field_v {
@@ -291,12 +291,8 @@ pub fn reconstruct(
             None => std::array::from_fn(|_| vec![0.0; layout.n_slots()]),
         };
         for &i in &here {
-            let d = splat_depths[i];
-            let fl = d.floor() as u32;
-            let frac = d - fl as f64;
-            let share = if fl == level { if fl == depth { 1.0 } else { 1.0 - frac } } else { frac };
             let (first, w) = quadratic_weights(units[i], level);
-            let scale = share * areas[i] / (h * h * h);
+            let scale = areas[i] / (h * h * h);
             let n = normals[i];
             let len = ((n[0] as f64).powi(2) + (n[1] as f64).powi(2) + (n[2] as f64).powi(2)).sqrt();
             let dir: [f64; 3] = std::array::from_fn(|a| scale * n[a] as f64 / len);
@@ -338,11 +334,23 @@ pub fn reconstruct(
     }
     let mut levels: Vec<Level> = Vec::new();
     {
+        let mut fine_layout = fine_layout;
+        let mut b_fine = b_fine;
         let mut active = vec![false; fine_layout.n_slots()];
         for (s, a) in active.iter_mut().enumerate() {
             *a = b_fine[s] != 0.0;
         }
         mark_point_corners(&units, &fine_layout, &mut active);
+        // The finest band also holds every node the stiffness couples to those (their 27
+        // neighbours), so that the finest correction can decay over one more node instead of
+        // being clamped to zero right where the divergence ends (human_200k at depth 9: P2S
+        // 3 % better for a band 34 % larger).
+        for b in dilated_blocks(&fine_layout, |s| active[s]) {
+            fine_layout.ensure_block(b);
+        }
+        active.resize(fine_layout.n_slots(), false);
+        b_fine.resize(fine_layout.n_slots(), 0.0);
+        let mut active = dilate_nodes(&fine_layout, &active);
         mask_domain(&fine_layout, &mut active);
         levels.push(Level { layout: fine_layout, rhs: b_fine, active });
     }

@@ -62,6 +62,8 @@ impl Default for PoissonSettings {
 #[derive(Debug, Clone, Default)]
 pub struct PoissonStats {
     pub iso_value: f32,
+    /// Mean density depth d of the samples (clamped to `full_depth ..= depth`); each sample
+    /// is splatted at level ⌈d⌉.
     pub mean_splat_depth: f64,
     pub n_finest_band_nodes: usize,
     pub n_unknowns: usize,
@@ -264,10 +266,11 @@ pub fn reconstruct(
     let mean_splat_depth = splat_depths.iter().sum::<f64>() / n_points as f64;
     let total_area: f64 = areas.iter().sum();
     // Each sample's normal goes wholly to the first level at which its neighbourhood holds at
-    // most `samples_per_node` samples per node, ⌈d⌉ (as PoissonRecon 18.75 does in effect).
+    // most `samples_per_node` samples per node, ⌈d⌉ (what PoissonRecon 18.75 does in effect).
     // Splitting it linearly between ⌊d⌋ and ⌈d⌉ instead put most of the normal field one
-    // level too coarse whenever d sits just above an integer (human_200k at depth 10: d ≈ 9.1,
-    // so 91 % at depth 9), blurring it by a factor of two and costing 15 % of the accuracy.
+    // level too coarse wherever d sits just above an integer: on human_200k at depth 10
+    // (d ≈ 9.1 nearly everywhere) 91 % went to depth 9, and P2S out→GT was 3.04e-5 instead
+    // of 2.56e-5.
     let splat_levels: Vec<u32> = splat_depths.iter().map(|&d| (d.ceil() as u32).clamp(l0, depth)).collect();
 
     // Splat area-weighted normals at their depths as cell-centred quadratic B-splines (the
@@ -344,7 +347,7 @@ pub fn reconstruct(
         // The finest band also holds every node the stiffness couples to those (their 27
         // neighbours), so that the finest correction can decay over one more node instead of
         // being clamped to zero right where the divergence ends (human_200k at depth 9: P2S
-        // 3 % better for a band 34 % larger).
+        // 4.36e-5 / 4.82e-5 → 4.23e-5 / 4.69e-5 for a band of 1.34 M instead of 1.00 M nodes).
         for b in dilated_blocks(&fine_layout, |s| active[s]) {
             fine_layout.ensure_block(b);
         }

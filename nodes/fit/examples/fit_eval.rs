@@ -2,7 +2,7 @@
 //! before and after, for tuning the objective without the engine:
 //! `CONFIGS="WN=20;WN=40,WIN=0.5" cargo run --release -p econ-fit --example fit_eval -- [n_seeds] [resolution]`.
 //! Each `;`-separated config sets any of: ITERS, LR, SLR, WN (normal weight), WS (silhouette),
-//! WJ (landmarks), WIN (silhouette fill weight, default 1 here), WP (prior), RPX (render
+//! WJ (landmarks), NOISE (uniform landmark noise amplitude in px at 512², default 2), GNOISE (Gaussian landmark noise σ instead), LEPS (landmark smoothing px), WIN (silhouette fill weight, default 1 here), WP (prior), RPX (render
 //! side), FS/FSH (scale/shape free, 1/0), PK (perturbation factor, 0 = start from the GT body),
 //! OWN (1 = fit to the GT body's own renders), FEET (1 = add the heel/toe landmarks), ZERR (depth
 //! error only), CURVE, PHASES, DEBUGN,
@@ -70,10 +70,23 @@ fn main() {
             let (est, est_mesh) = perturb_body(&subject.body, &popts).unwrap();
             let posed_gt = model.evaluate(&subject.body.params).unwrap();
             let mut rng = 0x1234u64 ^ seed;
+            let noise_px = env("NOISE", 2.0);
             let mut noise = || {
                 rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 2.0 * resolution as f64 / 512.0
+                ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * noise_px * resolution as f64 / 512.0
             };
+            // GNOISE: Gaussian noise of this standard deviation (px at 512²) instead, as `landmarks.from_body`.
+            let gauss_px = env("GNOISE", 0.0);
+            let mut grng = 0x9e37u64 ^ seed;
+            let mut uniform = move || {
+                grng = grng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((grng >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let mut gauss = move || {
+                let (a, b) = (uniform(), uniform());
+                (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos() * gauss_px * resolution as f64 / 512.0
+            };
+            let mut noise = move || if gauss_px > 0.0 { gauss() } else { noise() };
             let mut names: Vec<&str> = econ_fit::COCO17.to_vec();
             if env("FEET", 0.0) > 0.0 {
                 names.extend(["left_heel", "right_heel", "left_big_toe", "right_big_toe", "left_small_toe", "right_small_toe"]);
@@ -106,6 +119,7 @@ fn main() {
                     normal_weight: env("WN", 20.0),
                     silhouette_weight: env("WS", 1.0),
                     landmark_weight: env("WJ", 1.0),
+                    landmark_smoothing_px: env("LEPS", 1.0),
                     silhouette_fill_weight: env("WIN", 1.0),
                     prior_weight: env("WP", 0.0),
                     render_px: env("RPX", 256.0) as u32,

@@ -163,6 +163,9 @@ econ_engine::params! {
         landmark_weight: f64 = 1.0,
         /// Landmark weight factor when the clothing is loose (ECON: 10).
         loose_landmark_factor: f64 = 10.0,
+        /// Scale ε of the smoothed landmark distance √(d² + ε²) − ε, pixels at the mask's size: detections within
+        /// about ε pull weakly (quadratically), farther ones with ECON's constant force (ECON: plain distance).
+        landmark_smoothing_px: f64 = 1.0,
         /// Loose clothing when Σ|S − G| / Σ G exceeds this (ECON `cloth_overlap_thres`).
         cloth_overlap_thres: f64 = 0.5,
         /// Occluded person when Σ(G·S) / Σ S is below this (ECON `body_overlap_thres`; 0 = never).
@@ -198,6 +201,7 @@ impl Params for BodyFitParams {
             ("silhouette_weight", self.silhouette_weight),
             ("landmark_weight", self.landmark_weight),
             ("loose_landmark_factor", self.loose_landmark_factor),
+            ("landmark_smoothing_px", self.landmark_smoothing_px),
             ("cloth_overlap_thres", self.cloth_overlap_thres),
             ("body_overlap_thres", self.body_overlap_thres),
             ("silhouette_fill_weight", self.silhouette_fill_weight),
@@ -251,6 +255,7 @@ impl BodyFitParams {
                 silhouette_weight: self.silhouette_weight,
                 landmark_weight: self.landmark_weight,
                 loose_landmark_factor: self.loose_landmark_factor,
+                landmark_smoothing_px: self.landmark_smoothing_px,
                 cloth_overlap_thres: self.cloth_overlap_thres,
                 body_overlap_thres: self.body_overlap_thres,
                 silhouette_fill_weight: self.silhouette_fill_weight,

@@ -34,6 +34,9 @@ pub struct ObjectiveOptions {
     pub landmark_weight: f64,
     /// Landmark weight multiplier when the clothing is loose (ECON: 10).
     pub loose_landmark_factor: f64,
+    /// Scale ε of the smoothed landmark distance `√(d² + ε²) − ε`, pixels on the observation
+    /// grid: quadratic (a weak pull) within about ε of the detection, ≈ |d| beyond.
+    pub landmark_smoothing_px: f64,
     /// Loose clothing when `Σ|S − G| / Σ G` exceeds this (ECON `cloth_overlap_thres` 0.5).
     pub cloth_overlap_thres: f64,
     /// Occluded when `Σ(G·S) / Σ S` is below this (ECON `body_overlap_thres`; 0 = never):
@@ -55,6 +58,7 @@ impl Default for ObjectiveOptions {
             silhouette_weight: 1.0,
             landmark_weight: 1.0,
             loose_landmark_factor: 10.0,
+            landmark_smoothing_px: 1.0,
             cloth_overlap_thres: 0.5,
             body_overlap_thres: 0.0,
             silhouette_fill_weight: 0.2,
@@ -546,7 +550,6 @@ pub struct WorldGradient {
 }
 
 const NORMAL_EPS: f64 = 0.02;
-const LANDMARK_EPS_PX: f64 = 1.0;
 
 fn add3(a: &mut [f64; 3], b: [f64; 3]) {
     for k in 0..3 {
@@ -622,14 +625,15 @@ pub fn data_terms(
     let wl = options.landmark_weight * targets.landmark_factor;
     if wl > 0.0 && !targets.landmarks.is_empty() {
         let w = wl / targets.landmarks.len() as f64;
+        let eps = options.landmark_smoothing_px;
         for l in &targets.landmarks {
             if l.confidence == 0.0 {
                 continue;
             }
             let px = obs.pixel_of(&state.world_keypoints[l.keypoint]);
             let d = [px[0] - l.pixel[0], px[1] - l.pixel[1]];
-            let s = (d[0] * d[0] + d[1] * d[1] + LANDMARK_EPS_PX * LANDMARK_EPS_PX).sqrt();
-            terms.landmarks += w * l.confidence * (s - LANDMARK_EPS_PX);
+            let s = (d[0] * d[0] + d[1] * d[1] + eps * eps).sqrt();
+            terms.landmarks += w * l.confidence * (s - eps);
             if let Some(g) = gradient.as_deref_mut() {
                 let k = w * l.confidence / s;
                 add3(&mut g.keypoints[l.keypoint], obs.world_of_pixel_gradient([k * d[0], k * d[1]]));

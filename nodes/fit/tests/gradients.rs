@@ -53,7 +53,7 @@ fn every_term_matches_central_differences() {
     let names = model.joint_names();
     let joints: Vec<usize> = default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect();
     let free = FreeParams { joints, translation: true, scale: true, shape: Vec::new() };
-    let terms_to_check: [(&str, fn(&mut ObjectiveOptions)); 4] = [
+    let terms_to_check: [(&str, fn(&mut ObjectiveOptions)); 5] = [
         ("normal", |o| {
             o.silhouette_weight = 0.0;
             o.landmark_weight = 0.0;
@@ -66,6 +66,11 @@ fn every_term_matches_central_differences() {
         ("landmarks", |o| {
             o.normal_weight = 0.0;
             o.silhouette_weight = 0.0;
+        }),
+        ("landmarks, smoothed over 6 px", |o| {
+            o.normal_weight = 0.0;
+            o.silhouette_weight = 0.0;
+            o.landmark_smoothing_px = 6.0;
         }),
         ("prior", |o| {
             o.normal_weight = 0.0;

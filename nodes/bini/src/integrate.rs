@@ -5,8 +5,10 @@
 //! `ny` the *right* component, `nz` points into the scene, and the unknown `z` is depth growing
 //! away from the camera (orthographic) or log-depth (perspective).
 
+use std::ops::Range;
+
 use crate::grid::{NO_PIXEL, PixelGrid};
-use crate::par::{chunked, chunked2, chunked_sum};
+use crate::par::{Sums2, chunked, chunked2, chunked3, chunked_sum, chunked_sum2};
 use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
     SLOT_UP,
@@ -165,6 +167,15 @@ fn sigmoid(x: f64, k: f64) -> f64 {
 struct SideWeights {
     wu: Vec<f64>,
     wv: Vec<f64>,
+    /// The last change of (wu, wv) per pixel once d-BiNI damps reversing weights (see
+    /// [`update_weights`]); empty before.
+    last_change: Vec<[f64; 2]>,
+}
+
+impl SideWeights {
+    fn new(n: usize) -> Self {
+        SideWeights { wu: vec![0.5; n], wv: vec![0.5; n], last_change: Vec::new() }
+    }
 }
 
 /// How weights treat pixels missing one neighbour of a pair.
@@ -176,17 +187,22 @@ enum EdgeWeights {
     HalfAtMaskEdge,
 }
 
+/// The factor on a weight's change when it reverses the weight's last change (d-BiNI, once
+/// damping is on; see [`update_weights`]).
+const REVERSAL_DAMPING: f64 = 0.5;
+
 /// Updates the weights from `z` (this side's unknowns) and returns the bilateral energy
 /// `Σ w r²` with the new weights. Pixels are independent: runs in parallel chunks.
-fn update_weights(
-    grid: &PixelGrid,
-    field: &NormalField,
-    z: &[f64],
-    k: f64,
-    mode: EdgeWeights,
-    weights: &mut SideWeights,
-) -> f64 {
-    chunked2(&mut weights.wu, &mut weights.wv, |range, wu_out, wv_out| {
+///
+/// With `weights.last_change` non-empty (d-BiNI after its energy first rose), a weight whose
+/// new change has the opposite sign of its last one moves only [`REVERSAL_DAMPING`] of the
+/// way. Such reversals are a period-2 (or longer) cycle of the fixed-point map
+/// weights → depth → weights, or an oscillating approach to its fixed point; halving the
+/// step turns either into a converging one, and weights that move steadily in one direction
+/// are left alone.
+fn update_weights(grid: &PixelGrid, field: &NormalField, z: &[f64], k: f64, mode: EdgeWeights, weights: &mut SideWeights) -> f64 {
+    let damped = !weights.last_change.is_empty();
+    let kernel = |range: Range<usize>, wu_out: &mut [f64], wv_out: &mut [f64], last: &mut [[f64; 2]]| {
         let mut energy = 0.0;
         let r = range.clone();
         let own = grid.up[r.clone()]
@@ -199,8 +215,8 @@ fn update_weights(
             .zip(&field.nz_horizontal[r.clone()])
             .zip(&field.nx[r.clone()])
             .zip(&field.ny[r]);
-        for ((wu_o, wv_o), ((((((((&u, &d), &l), &r), &zi), &nzv), &nzh), &nx), &ny)) in
-            wu_out.iter_mut().zip(wv_out.iter_mut()).zip(own)
+        for (j, ((wu_o, wv_o), ((((((((&u, &d), &l), &r), &zi), &nzv), &nzh), &nx), &ny))) in
+            wu_out.iter_mut().zip(wv_out.iter_mut()).zip(own).enumerate()
         {
             let a1 = if u != NO_PIXEL { nzv * (z[u as usize] - zi) } else { 0.0 };
             let a2 = if d != NO_PIXEL { nzv * (zi - z[d as usize]) } else { 0.0 };
@@ -216,13 +232,29 @@ fn update_weights(
                     wv = 0.5;
                 }
             }
+            if damped {
+                let last = &mut last[j];
+                let mut change = [wu - *wu_o, wv - *wv_o];
+                for (c, l) in change.iter_mut().zip(last.iter()) {
+                    if *c * *l < 0.0 {
+                        *c *= REVERSAL_DAMPING;
+                    }
+                }
+                (wu, wv) = (*wu_o + change[0], *wv_o + change[1]);
+                *last = change;
+            }
             let (r1, r2, r3, r4) = (a1 + nx, a2 + nx, a3 + ny, a4 + ny);
             energy += wu * r1 * r1 + (1.0 - wu) * r2 * r2 + wv * r3 * r3 + (1.0 - wv) * r4 * r4;
             *wu_o = wu;
             *wv_o = wv;
         }
         energy
-    })
+    };
+    if damped {
+        chunked3(&mut weights.wu, &mut weights.wv, &mut weights.last_change, kernel)
+    } else {
+        chunked2(&mut weights.wu, &mut weights.wv, |range, wu_out, wv_out| kernel(range, wu_out, wv_out, &mut []))
+    }
 }
 
 /// Writes this side's `AᵀWA` edge weights into `op` (nodes `offset..offset + n`) and `AᵀWb`
@@ -370,6 +402,24 @@ fn prior_offset(prior: &DepthPrior, z: &[f64]) -> f64 {
     sum / count as f64
 }
 
+/// The robust stage's version of [`prior_offset`]: the mean of `prior − z` weighted by the
+/// current Cauchy weights of the prior, the offset that minimises the weighted prior term.
+/// (The plain mean would pull the surface toward a body that a loose garment lies far from:
+/// with half of the prior 25 px off, 12.5 px each iteration.)
+fn weighted_prior_offset(prior: &DepthPrior, weight: &[f64], z: &[f64]) -> f64 {
+    let Sums2(num, den) = chunked_sum2(z.len(), |range| {
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in range {
+            if prior.valid[i] {
+                num += weight[i] * (prior.value[i] - z[i]);
+                den += weight[i];
+            }
+        }
+        Sums2(num, den)
+    });
+    if den > 0.0 { num / den } else { 0.0 }
+}
+
 /// `z += offset` in parallel chunks.
 fn shift_all(z: &mut [f64], offset: f64) {
     chunked(z, |_, out| {
@@ -402,7 +452,7 @@ pub fn bini(
     }
     let (mut op, coords) = structure(grid, 1, None);
     let mut rhs = vec![0.0; n];
-    let mut weights = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
+    let mut weights = SideWeights::new(n);
     let mut z = vec![0.0; n];
     let mut energy: f64 = field.nx.iter().zip(&field.ny).map(|(x, y)| x * x + y * y).sum();
     if let Some((p, lambda)) = prior {
@@ -467,6 +517,13 @@ fn irls_converged(monitor: Monitor<'_>, iteration: usize, settings: &IrlsSetting
     }
     Ok(((energy - energy_old) / energy_old).abs() < settings.tol)
 }
+
+/// With a robust prior, the quadratic stage hands over once its relative energy change is
+/// below this many times `tol`: it only has to place the surface near the body, and on loose
+/// garments its last stretch is a slow creep (ECON_EX outfits seed 5: the lower body deforming
+/// by ~0.2 px per iteration for 70+ iterations at a relative change of 1–2e-3, whatever the CG
+/// tolerance) that the robust prior then undoes anyway.
+const ROBUST_START_TOL_FACTOR: f64 = 10.0;
 
 /// Weights of ECON's d-BiNI energy terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -544,8 +601,8 @@ pub fn dbini(
         }
     };
     let mut rhs = vec![0.0; 2 * n];
-    let mut w_front = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
-    let mut w_back = SideWeights { wu: vec![0.5; n], wv: vec![0.5; n] };
+    let mut w_front = SideWeights::new(n);
+    let mut w_back = SideWeights::new(n);
     let mut z = vec![0.0; 2 * n];
     let extra_energy = |z: &[f64], robust: bool| {
         chunked_sum(n, |range| {
@@ -588,21 +645,34 @@ pub fn dbini(
             0.0
         });
         let (z_front, z_back) = z.split_at_mut(n);
-        shift_all(z_front, prior_offset(prior_front, z_front));
-        shift_all(z_back, prior_offset(prior_back, z_back));
+        if robust {
+            let (weight_front, weight_back) = prior_weight.split_at(n);
+            shift_all(z_front, weighted_prior_offset(prior_front, weight_front, z_front));
+            shift_all(z_back, weighted_prior_offset(prior_back, weight_back, z_back));
+        } else {
+            shift_all(z_front, prior_offset(prior_front, z_front));
+            shift_all(z_back, prior_offset(prior_back, z_back));
+        }
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);
         let e_back = update_weights(grid, back, &z[n..], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_back);
         energy = e_front + lambda_back_normal * e_back + extra_energy(&z, robust);
         energies.push(energy);
+        // The first rise of the energy turns on the damping of reversing weights.
+        if energy > energy_old && w_front.last_change.is_empty() {
+            w_front.last_change = vec![[0.0; 2]; n];
+            w_back.last_change = vec![[0.0; 2]; n];
+        }
         let converged = irls_converged(monitor, iteration, settings, energy_old, energy)?;
         if converged && (robust || prior_robust_px == 0.0) {
             break;
         }
-        // The robust stage starts once the quadratic one converges, or after half the
-        // iteration budget if it does not.
-        if prior_robust_px > 0.0 && !robust && (converged || 2 * (iteration + 1) >= settings.max_iter) {
+        // The robust stage starts once the quadratic one has nearly converged (relative
+        // energy change below ROBUST_START_TOL_FACTOR·tol), or after half the iteration
+        // budget if it does not.
+        let warm_enough = ((energy - energy_old) / energy_old).abs() < ROBUST_START_TOL_FACTOR * settings.tol;
+        if prior_robust_px > 0.0 && !robust && (warm_enough || 2 * (iteration + 1) >= settings.max_iter) {
             robust = true;
             energy = e_front + lambda_back_normal * e_back + extra_energy(&z, true);
         }

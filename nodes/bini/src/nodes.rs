@@ -385,7 +385,10 @@ pub struct DbiniNode;
 impl Node for DbiniNode {
     const KIND: &'static str = "dbini";
     // 2: red-black solver (f32 multigrid, two sweeps, over-correction), cg_tol default 3e-3.
-    const VERSION: u32 = 2;
+    // 3: IRLS damps weights that reverse direction once the energy has risen (limit cycles on
+    //    loose outfits); the robust prior starts at 10·tol of the quadratic stage and shifts
+    //    the surfaces by the Cauchy-weighted prior offset.
+    const VERSION: u32 = 3;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \
         and the two 2.5D meshes.";

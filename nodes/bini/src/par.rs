@@ -86,6 +86,25 @@ where
     })
 }
 
+/// Like [`chunked`] over three outputs of the same length.
+pub(crate) fn chunked3<A: Send, B: Send, C: Send, F>(a: &mut [A], b: &mut [B], c: &mut [C], kernel: F) -> f64
+where
+    F: Fn(Range<usize>, &mut [A], &mut [B], &mut [C]) -> f64 + Sync,
+{
+    let n = a.len();
+    debug_assert!(n == b.len() && n == c.len());
+    let run = |(k, ((ca, cb), cc)): (usize, ((&mut [A], &mut [B]), &mut [C]))| {
+        let start = k * CHUNK;
+        kernel(start..start + ca.len(), ca, cb, cc)
+    };
+    if n < PARALLEL_MIN_NODES {
+        return a.chunks_mut(CHUNK).zip(b.chunks_mut(CHUNK)).zip(c.chunks_mut(CHUNK)).enumerate().map(run).sum();
+    }
+    let partials: Vec<f64> =
+        a.par_chunks_mut(CHUNK).zip(b.par_chunks_mut(CHUNK)).zip(c.par_chunks_mut(CHUNK)).enumerate().map(run).collect();
+    partials.iter().sum()
+}
+
 /// Like [`chunked`] for a reduction that writes nothing.
 pub(crate) fn chunked_sum<F>(n: usize, kernel: F) -> f64
 where
@@ -99,3 +118,17 @@ where
     partials.iter().sum()
 }
 
+
+/// Like [`chunked_sum`] for two sums.
+pub(crate) fn chunked_sum2<F>(n: usize, kernel: F) -> Sums2
+where
+    F: Fn(Range<usize>) -> Sums2 + Sync,
+{
+    let ranges = (0..n.div_ceil(CHUNK)).map(|c| c * CHUNK..((c + 1) * CHUNK).min(n));
+    let partials: Vec<Sums2> =
+        if n < PARALLEL_MIN_NODES { ranges.map(kernel).collect() } else { ranges.collect::<Vec<_>>().into_par_iter().map(&kernel).collect() };
+    partials.into_iter().fold(Sums2::default(), |mut t, p| {
+        t += p;
+        t
+    })
+}

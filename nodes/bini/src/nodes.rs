@@ -7,7 +7,7 @@ use crate::grid::PixelGrid;
 use crate::integrate::{
     DbiniWeights, DepthPrior, IntegrationError, IrlsSettings, NormalField, Projection, bini, dbini,
 };
-use crate::mesh::{Facing, grid_mesh};
+use crate::mesh::{DepthJumps, Facing, grid_mesh};
 use crate::solver::Preconditioner;
 
 fn node_error(e: IntegrationError) -> NodeError {
@@ -313,7 +313,7 @@ impl Node for BiniNode {
                 (depth, positions)
             }
         };
-        let mesh = grid_mesh(&grid, &positions, &keep, flip, params.min_face_normal_z);
+        let mesh = grid_mesh(&grid, &positions, &keep, flip, params.min_face_normal_z, None);
         let mut stats = Metrics::default();
         stats.insert("irls_iterations", result.iterations() as f64);
         stats.insert("cg_iterations", result.cg_iterations as f64);
@@ -358,6 +358,9 @@ econ_engine::params! {
         units: String = "world".to_string(),
         /// Faces with |n̂_z| at or below this are dropped (ECON's remove_stretched_faces: 0.2).
         min_face_normal_z: f64 = 0.2,
+        /// Also drop faces across depth discontinuities: an edge whose depth change differs from what the normals at
+        /// its ends predict by more than this, world units (×256 px at 512²; in px with `units: "px"`). 0 = off (ECON).
+        max_depth_jump: f64 = 0.0,
         /// CG preconditioner: "multigrid" (fast) or "jacobi" (the reference's).
         preconditioner: String = "multigrid".to_string(),
     }
@@ -371,6 +374,7 @@ impl Params for DbiniParams {
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
         non_negative(&mut p, "prior_robust_scale", self.prior_robust_scale);
+        non_negative(&mut p, "max_depth_jump", self.max_depth_jump);
         p.extend(choice_problems(&self.units, &self.preconditioner));
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
             p.push(ParamProblem::new("min_face_normal_z", "must be in [0, 1)"));
@@ -492,12 +496,17 @@ impl Node for DbiniNode {
                 depth_map_from(&grid, &world_z, &keep, DepthKind::WorldZ)
             }
         };
+        let (normal_front, normal_back) = (gather_normals(&grid, front), gather_normals(&grid, back));
+        fn jumps(normal: &[[f64; 3]], max_jump: f64) -> Option<DepthJumps<'_>> {
+            (max_jump > 0.0).then_some(DepthJumps { normal, max_jump })
+        }
         let mesh_front = grid_mesh(
             &grid,
             &orthographic_positions(&grid, z_front, scale),
             &keep,
             Facing::TowardCamera,
             params.min_face_normal_z,
+            jumps(&normal_front, params.max_depth_jump),
         );
         let mesh_back = grid_mesh(
             &grid,
@@ -505,6 +514,7 @@ impl Node for DbiniNode {
             &keep,
             Facing::AwayFromCamera,
             params.min_face_normal_z,
+            jumps(&normal_back, params.max_depth_jump),
         );
         let mut stats = Metrics::default();
         stats.insert("irls_iterations", result.iterations() as f64);

@@ -519,11 +519,13 @@ fn irls_converged(monitor: Monitor<'_>, iteration: usize, settings: &IrlsSetting
 }
 
 /// With a robust prior, the quadratic stage hands over once its relative energy change is
-/// below this many times `tol`: it only has to place the surface near the body, and on loose
-/// garments its last stretch is a slow creep (ECON_EX outfits seed 5: the lower body deforming
-/// by ~0.2 px per iteration for 70+ iterations at a relative change of 1–2e-3, whatever the CG
-/// tolerance) that the robust prior then undoes anyway.
-const ROBUST_START_TOL_FACTOR: f64 = 10.0;
+/// below this many times `tol`. 10 was tried against the quadratic stage's slow creep on loose
+/// garments (ECON_EX outfits seed 5: the lower body deforming by ~0.2 px per iteration for 70+
+/// iterations at a relative change of 1–2e-3), but on the tight-clothed poses seed 6 the robust
+/// weights then started from a surface not yet settled and kept it there: Chamfer / P2S 0.765 /
+/// 0.795 → 0.939 / 1.115 cm. So the quadratic stage converges fully, as before (1), and only
+/// the reversal damping acts against the cycling.
+const ROBUST_START_TOL_FACTOR: f64 = 1.0;
 
 /// Weights of ECON's d-BiNI energy terms.
 #[derive(Debug, Clone, Copy, PartialEq)]

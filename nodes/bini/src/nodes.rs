@@ -392,7 +392,9 @@ impl Node for DbiniNode {
     // 3: IRLS damps weights that reverse direction once the energy has risen (limit cycles on
     //    loose outfits); the robust prior starts at 10·tol of the quadratic stage and shifts
     //    the surfaces by the Cauchy-weighted prior offset.
-    const VERSION: u32 = 3;
+    // 4: the robust prior starts from the converged quadratic stage again (10·tol cost the
+    //    poses seed 6 0.2 cm of Chamfer).
+    const VERSION: u32 = 4;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \
         and the two 2.5D meshes.";

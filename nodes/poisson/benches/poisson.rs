@@ -6,6 +6,13 @@
 //! also times `PoissonRecon --in human_200k.ply --depth D` with `--parallel 2` (one thread) and
 //! with OpenMP on all threads (`OMP_WAIT_POLICY=passive`). Without the variable those benches
 //! only say that they were skipped.
+//!
+//! Beside Open3D (ECON's Poisson) in the same run: point `OPEN3D_PYTHON` at a Python that can
+//! `import open3d` (e.g. a venv with the `open3d` wheel; it wants `libusb-1.0-0` and imports
+//! plotly and dash). Each sample starts one Python process that reads the points and times
+//! `create_from_point_cloud_poisson(depth, n_threads)` itself; that time is printed
+//! (`open3d depth D threads T: S s`) and is the one to compare, since divan's figure for these
+//! benches also holds the interpreter start and the import of open3d.
 
 use std::path::Path;
 use std::process::Command;
@@ -68,4 +75,35 @@ fn poissonrecon_human_200k(bencher: divan::Bencher, depth: u32) {
 #[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
 fn poissonrecon_human_200k_one_thread(bencher: divan::Bencher, depth: u32) {
     poissonrecon(bencher, depth, true);
+}
+
+/// Open3D on the same points and depth (`n_threads` = 1 or −1 = all), timed inside Python.
+fn open3d(bencher: divan::Bencher, depth: u32, one_thread: bool) {
+    let Some(python) = std::env::var_os("OPEN3D_PYTHON") else {
+        eprintln!("OPEN3D_PYTHON is not set: Open3D is not timed");
+        return;
+    };
+    let threads = if one_thread { 1 } else { -1 };
+    let script = format!(
+        "import sys, time, open3d as o3d\n\
+         pcd = o3d.io.read_point_cloud(sys.argv[1])\n\
+         t = time.perf_counter()\n\
+         mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth={depth}, n_threads={threads})\n\
+         print(f'open3d depth {depth} threads {threads}: {{time.perf_counter() - t:.3f}} s, {{len(mesh.triangles)}} triangles', file=sys.stderr)\n"
+    );
+    bencher.bench_local(|| {
+        let output = Command::new(&python).arg("-c").arg(&script).arg(HUMAN).output().expect("running Open3D's Python");
+        assert!(output.status.success(), "Open3D failed: {}", String::from_utf8_lossy(&output.stderr));
+        eprint!("{}", String::from_utf8_lossy(&output.stderr));
+    });
+}
+
+#[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
+fn open3d_human_200k(bencher: divan::Bencher, depth: u32) {
+    open3d(bencher, depth, false);
+}
+
+#[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
+fn open3d_human_200k_one_thread(bencher: divan::Bencher, depth: u32) {
+    open3d(bencher, depth, true);
 }

@@ -8,7 +8,7 @@
 use std::ops::Range;
 
 use crate::grid::{NO_PIXEL, PixelGrid};
-use crate::par::{Sums2, chunked, chunked2, chunked3, chunked_sum, chunked_sum2};
+use crate::par::{chunked, chunked2, chunked3, chunked_sum};
 use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
     SLOT_UP,
@@ -402,24 +402,6 @@ fn prior_offset(prior: &DepthPrior, z: &[f64]) -> f64 {
     sum / count as f64
 }
 
-/// The robust stage's version of [`prior_offset`]: the mean of `prior − z` weighted by the
-/// current Cauchy weights of the prior, the offset that minimises the weighted prior term.
-/// (The plain mean would pull the surface toward a body that a loose garment lies far from:
-/// with half of the prior 25 px off, 12.5 px each iteration.)
-fn weighted_prior_offset(prior: &DepthPrior, weight: &[f64], z: &[f64]) -> f64 {
-    let Sums2(num, den) = chunked_sum2(z.len(), |range| {
-        let (mut num, mut den) = (0.0, 0.0);
-        for i in range {
-            if prior.valid[i] {
-                num += weight[i] * (prior.value[i] - z[i]);
-                den += weight[i];
-            }
-        }
-        Sums2(num, den)
-    });
-    if den > 0.0 { num / den } else { 0.0 }
-}
-
 /// `z += offset` in parallel chunks.
 fn shift_all(z: &mut [f64], offset: f64) {
     chunked(z, |_, out| {
@@ -647,14 +629,11 @@ pub fn dbini(
             0.0
         });
         let (z_front, z_back) = z.split_at_mut(n);
-        if robust {
-            let (weight_front, weight_back) = prior_weight.split_at(n);
-            shift_all(z_front, weighted_prior_offset(prior_front, weight_front, z_front));
-            shift_all(z_back, weighted_prior_offset(prior_back, weight_back, z_back));
-        } else {
-            shift_all(z_front, prior_offset(prior_front, z_front));
-            shift_all(z_back, prior_offset(prior_back, z_back));
-        }
+        // ECON's plain mean offset, in the robust stage too. (A Cauchy-weighted mean helped only
+        // while the robust stage started early, VERSION 3; from the converged quadratic stage it
+        // took the loose synthetic case's absolute MAE from 10.2 to 21.2 px.)
+        shift_all(z_front, prior_offset(prior_front, z_front));
+        shift_all(z_back, prior_offset(prior_back, z_back));
         cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);

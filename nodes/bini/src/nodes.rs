@@ -393,7 +393,8 @@ impl Node for DbiniNode {
     //    loose outfits); the robust prior starts at 10·tol of the quadratic stage and shifts
     //    the surfaces by the Cauchy-weighted prior offset.
     // 4: the robust prior starts from the converged quadratic stage again (10·tol cost the
-    //    poses seed 6 0.2 cm of Chamfer).
+    //    poses seed 6 0.2 cm of Chamfer) and shifts by ECON's plain mean offset; only the
+    //    damping of VERSION 3 stays.
     const VERSION: u32 = 4;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \

@@ -118,17 +118,3 @@ where
     partials.iter().sum()
 }
 
-
-/// Like [`chunked_sum`] for two sums.
-pub(crate) fn chunked_sum2<F>(n: usize, kernel: F) -> Sums2
-where
-    F: Fn(Range<usize>) -> Sums2 + Sync,
-{
-    let ranges = (0..n.div_ceil(CHUNK)).map(|c| c * CHUNK..((c + 1) * CHUNK).min(n));
-    let partials: Vec<Sums2> =
-        if n < PARALLEL_MIN_NODES { ranges.map(kernel).collect() } else { ranges.collect::<Vec<_>>().into_par_iter().map(&kernel).collect() };
-    partials.into_iter().fold(Sums2::default(), |mut t, p| {
-        t += p;
-        t
-    })
-}

@@ -289,9 +289,10 @@ fn robust_prior_keeps_tight_surfaces_and_lets_loose_ones_leave_the_body() {
         "loose: quadratic abs/free {:.3}/{:.3}, robust {:.3}/{:.3}",
         quadratic_loose.mae_abs, quadratic_loose.mae_free, robust_loose.mae_abs, robust_loose.mae_free
     );
-    // Measured: absolute 16.2 → 5.19 px, offset-free 8.5 → 0.77 px (10.2 / 5.7 px when the
-    // robust stage still shifted the surfaces by the plain mean prior offset, which pulls them
-    // toward the misplaced half of the prior every iteration).
-    assert!(robust_loose.mae_abs < 0.5 * quadratic_loose.mae_abs, "{} vs {}", robust_loose.mae_abs, quadratic_loose.mae_abs);
-    assert!(robust_loose.mae_free < 0.25 * quadratic_loose.mae_free, "{} vs {}", robust_loose.mae_free, quadratic_loose.mae_free);
+    // Measured: absolute 16.2 → 10.2 px, offset-free 8.5 → 5.7 px. (VERSION 3's Cauchy-weighted
+    // offset gave 5.19 / 0.77 px with an early start of the robust stage, but 21.2 / 5.7 px
+    // from the converged quadratic stage, and the early start cost ECON_EX poses seed 6
+    // 0.2 cm of Chamfer.)
+    assert!(robust_loose.mae_abs < 0.75 * quadratic_loose.mae_abs, "{} vs {}", robust_loose.mae_abs, quadratic_loose.mae_abs);
+    assert!(robust_loose.mae_free < 0.75 * quadratic_loose.mae_free, "{} vs {}", robust_loose.mae_free, quadratic_loose.mae_free);
 }

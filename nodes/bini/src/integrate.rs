@@ -500,15 +500,6 @@ fn irls_converged(monitor: Monitor<'_>, iteration: usize, settings: &IrlsSetting
     Ok(((energy - energy_old) / energy_old).abs() < settings.tol)
 }
 
-/// With a robust prior, the quadratic stage hands over once its relative energy change is
-/// below this many times `tol`. 10 was tried against the quadratic stage's slow creep on loose
-/// garments (ECON_EX outfits seed 5: the lower body deforming by ~0.2 px per iteration for 70+
-/// iterations at a relative change of 1–2e-3), but on the tight-clothed poses seed 6 the robust
-/// weights then started from a surface not yet settled and kept it there: Chamfer / P2S 0.765 /
-/// 0.795 → 0.939 / 1.115 cm. So the quadratic stage converges fully, as before (1), and only
-/// the reversal damping acts against the cycling.
-const ROBUST_START_TOL_FACTOR: f64 = 1.0;
-
 /// Weights of ECON's d-BiNI energy terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DbiniWeights {
@@ -649,10 +640,12 @@ pub fn dbini(
         if converged && (robust || prior_robust_px == 0.0) {
             break;
         }
-        // The robust stage starts once the quadratic one has nearly converged (relative
-        // energy change below ROBUST_START_TOL_FACTOR·tol), or after half the iteration
-        // budget if it does not.
-        let warm_enough = ((energy - energy_old) / energy_old).abs() < ROBUST_START_TOL_FACTOR * settings.tol;
+        // The robust stage starts once the quadratic one has converged (relative energy change
+        // below tol), or after half the iteration budget if it does not. Handing over earlier
+        // (10·tol, VERSION 3) cut the quadratic stage's slow creep on loose garments, but on the
+        // tight-clothed ECON_EX poses seed 6 the robust weights then started from a surface not
+        // yet settled and kept it there (Chamfer / P2S 0.765 / 0.795 → 0.939 / 1.115 cm).
+        let warm_enough = ((energy - energy_old) / energy_old).abs() < settings.tol;
         if prior_robust_px > 0.0 && !robust && (warm_enough || 2 * (iteration + 1) >= settings.max_iter) {
             robust = true;
             energy = e_front + lambda_back_normal * e_back + extra_energy(&z, true);

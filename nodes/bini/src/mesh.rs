@@ -35,9 +35,11 @@ impl DepthJumps<'_> {
     fn edge_ok(&self, position: &[[f64; 3]], a: usize, b: usize) -> bool {
         let (p, q) = (position[a], position[b]);
         let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+        let min_abs_nz = 1.0 / MAX_PREDICTED_SLOPE;
+        let limit = MAX_PREDICTED_SLOPE * dx.abs().max(dy.abs());
         let predicted = |n: [f64; 3]| {
-            let nz = if n[2] >= 0.0 { n[2].max(0.1) } else { n[2].min(-0.1) };
-            (-(n[0] / nz) * dx - (n[1] / nz) * dy).clamp(-MAX_PREDICTED_SLOPE * dx.abs().max(dy.abs()), MAX_PREDICTED_SLOPE * dx.abs().max(dy.abs()))
+            let nz = if n[2] >= 0.0 { n[2].max(min_abs_nz) } else { n[2].min(-min_abs_nz) };
+            (-(n[0] / nz) * dx - (n[1] / nz) * dy).clamp(-limit, limit)
         };
         let dz_predicted = 0.5 * (predicted(self.normal[a]) + predicted(self.normal[b]));
         ((q[2] - p[2]) - dz_predicted).abs() <= self.max_jump

@@ -210,3 +210,24 @@ fn a_sweep_writes_a_results_table_with_a_row_per_variant() {
     assert_eq!((rows[3][3], rows[3][6]), ("ok", "600.000000")); // 250 + 10 → 300 → × 2
     assert!(std::fs::read_to_string(s.path("res/results.md")).unwrap().contains("## Failures"));
 }
+
+/// `econ nodes | head -1` used to panic in `println!` ("failed printing to stdout: Broken
+/// pipe") with a backtrace; a closed pipe now ends the listing quietly.
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_pipe_ends_the_listing_without_a_panic() {
+    use std::process::Stdio;
+    let s = Scratch::new("cli-pipe");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_econ"))
+        .current_dir(&s.0)
+        .args(["nodes"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the pipe's read end before the child (still starting up) prints anything.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.is_empty(), "status {:?}, stderr:\n{stderr}", out.status);
+}

@@ -46,6 +46,90 @@ impl DepthJumps<'_> {
     }
 }
 
+/// Normals with |n_z| below this count as grazing in [`occlusion_rims`]: the pixel sits on a
+/// silhouette, of the person or of a limb in front of another.
+const RIM_MAX_ABS_NORMAL_Z: f64 = 0.3;
+/// |n_z| clamp of the step a grazing normal predicts in [`occlusion_rims`] (slope ≤ 100).
+const RIM_MIN_ABS_NORMAL_Z: f64 = 0.01;
+/// A rim pixel is cut off from the surface it belongs to when the depth step to its inward
+/// neighbour exceeds twice the predicted step plus this many pixels.
+const RIM_STEP_MARGIN_PX: f64 = 3.0;
+/// Half-width of the run of pixels, along the step, in which the body prior must jump too.
+const RIM_PRIOR_WINDOW_PX: usize = 3;
+
+/// The body depth prior [`occlusion_rims`] consults: axial px like the depths, per pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct RimPrior<'a> {
+    pub depth_px: &'a [f64],
+    pub valid: &'a [bool],
+}
+
+/// Pixels on the rim of an occluding limb that integration attached to the surface behind it.
+/// Where a limb passes in front of another, the limb's outermost pixel has a grazing normal
+/// whose in-image direction says which side it belongs to: the surface continues from it
+/// against that direction (a normal pointing left is the left edge of something to its right).
+/// Integration cannot tell the two sides of the step apart from that pixel's clamped slope and
+/// often joins it to the far surface, which then rises by several pixels into a one-pixel lip:
+/// in side views, a ragged fin along the step. A pixel is flagged when
+/// - its normal is grazing (|n_z| < 0.3),
+/// - the depth step to its inward neighbour is far larger than the normal predicts,
+/// - it lies on the far side of that step as seen by `facing`'s camera (a lip on the surface
+///   behind; `depth_px` is axial depth from the front camera, growing away from it), and
+/// - the body prior jumps there too (within 3 px along the step, by at least half the step):
+///   the body says a limb passes in front of another. Without that test, rolled hems and other
+///   edges curving faster than a pixel resolves, whose steps also exceed their normals', are
+///   flagged (measured on a dress: +0.07 cm Chamfer).
+///
+/// `normal` is per pixel, x right, y up (back normals may have z < 0).
+pub fn occlusion_rims(grid: &PixelGrid, depth_px: &[f64], normal: &[[f64; 3]], facing: Facing, prior: RimPrior<'_>) -> Vec<bool> {
+    // The largest prior jump between consecutive valid pixels on the run through `i`.
+    let prior_jump = |i: usize, towards: &[u32], back: &[u32]| -> f64 {
+        let mut run = vec![i];
+        for table in [towards, back] {
+            let mut at = i;
+            for _ in 0..RIM_PRIOR_WINDOW_PX {
+                match table[at] {
+                    NO_PIXEL => break,
+                    next => {
+                        at = next as usize;
+                        run.push(at);
+                    }
+                }
+            }
+        }
+        let values: Vec<f64> = run.iter().filter(|&&k| prior.valid[k]).map(|&k| prior.depth_px[k]).collect();
+        let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        if values.len() < 2 { 0.0 } else { hi - lo }
+    };
+    (0..grid.n_pixels())
+        .map(|i| {
+            let [nx, ny, nz] = normal[i];
+            if !(nz.abs() < RIM_MAX_ABS_NORMAL_Z) {
+                return false;
+            }
+            // Inward = against the normal's in-image direction; +y is one row up.
+            let (neighbour, along, towards, back) = if nx.abs() >= ny.abs() {
+                if nx < 0.0 { (grid.right[i], nx.abs(), &grid.right, &grid.left) } else { (grid.left[i], nx.abs(), &grid.left, &grid.right) }
+            } else if ny < 0.0 {
+                (grid.up[i], ny.abs(), &grid.up, &grid.down)
+            } else {
+                (grid.down[i], ny.abs(), &grid.down, &grid.up)
+            };
+            if neighbour == NO_PIXEL {
+                return false;
+            }
+            let j = neighbour as usize;
+            let predicted = along / nz.abs().max(RIM_MIN_ABS_NORMAL_Z);
+            let step = depth_px[i] - depth_px[j];
+            let behind = match facing {
+                Facing::TowardCamera => step > 0.0,
+                Facing::AwayFromCamera => step < 0.0,
+            };
+            behind && step.abs() > 2.0 * predicted + RIM_STEP_MARGIN_PX && prior_jump(i, towards, back) >= 0.5 * step.abs()
+        })
+        .collect()
+}
+
 /// Triangulates the pixels with `keep[i]` of `grid`, with vertex `i` at `position[i]` (a frame
 /// with x right, y up, z toward the camera). For every 2×2 block fully kept with top-left
 /// `tl`: `[tl, bl, br]` and `[tl, br, tr]` (reversed for [`Facing::AwayFromCamera`]). Faces with
@@ -130,6 +214,40 @@ mod tests {
         let position = grid.pixels.iter().map(|&(row, col)| [col as f64, -(row as f64), z(col as f64)]).collect();
         let normal = grid.pixels.iter().map(|&(_, col)| n(col as f64)).collect();
         (grid, position, normal)
+    }
+
+    #[test]
+    fn occlusion_rims_flag_the_limb_edge_joined_to_the_far_surface_only() {
+        // Axial depth growing away from the camera. Columns 0–5: a far plane at 40 px facing the
+        // camera; columns 6–11: a near limb at 0 px whose left edge (column 6) has a grazing
+        // normal pointing left (slope 4).
+        let normal = |c: f64| if c == 6.0 { [-0.97, 0.0, 0.243] } else { [0.0, 0.0, 1.0] };
+        let (grid, _, normals) = surface(|_| 0.0, normal);
+        let depth = |edge: f64| -> Vec<f64> {
+            grid.pixels.iter().map(|&(_, col)| if col < 6 { 40.0 } else if col == 6 { edge } else { 0.0 }).collect()
+        };
+        let body_step: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col < 6 { 41.0 } else { 1.0 }).collect();
+        let body_smooth: Vec<f64> = grid.pixels.iter().map(|&(_, col)| col as f64).collect();
+        let valid = vec![true; 144];
+        let flagged = |d: &[f64], body: &[f64], facing: Facing| {
+            let rims = occlusion_rims(&grid, d, &normals, facing, RimPrior { depth_px: body, valid: &valid });
+            grid.pixels.iter().zip(rims).filter(|(_, r)| *r).map(|(p, _)| p.1).collect::<Vec<_>>()
+        };
+        // The edge integrated with the limb (4 px behind it, as its slope predicts): nothing flagged.
+        assert!(flagged(&depth(4.0), &body_step, Facing::TowardCamera).is_empty());
+        // The edge joined to the far plane (a 4 px lip on it): the whole edge column, nothing else.
+        let lip = flagged(&depth(36.0), &body_step, Facing::TowardCamera);
+        assert_eq!(lip.len(), 12);
+        assert!(lip.iter().all(|&c| c == 6));
+        // The same step where the body is smooth (a rolled hem, not a limb in front of another): kept.
+        assert!(flagged(&depth(36.0), &body_smooth, Facing::TowardCamera).is_empty());
+        // Seen from behind, the edge pixel is on the near side of the step: not a lip.
+        assert!(flagged(&depth(36.0), &body_step, Facing::AwayFromCamera).is_empty());
+        // The person's outer silhouette: grazing normals whose inward neighbour continues smoothly.
+        let (grid, _, normals) = surface(|_| 0.0, |c| if c == 0.0 { [-0.97, 0.0, 0.243] } else { [0.0, 0.0, 1.0] });
+        let d: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col == 0 { 4.0 } else { 0.0 }).collect();
+        let rims = occlusion_rims(&grid, &d, &normals, Facing::TowardCamera, RimPrior { depth_px: &body_step, valid: &valid });
+        assert!(rims.iter().all(|r| !r));
     }
 
     #[test]

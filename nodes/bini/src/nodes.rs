@@ -7,7 +7,7 @@ use crate::grid::PixelGrid;
 use crate::integrate::{
     DbiniWeights, DepthPrior, IntegrationError, IrlsSettings, NormalField, Projection, bini, dbini,
 };
-use crate::mesh::{DepthJumps, Facing, grid_mesh};
+use crate::mesh::{DepthJumps, Facing, RimPrior, grid_mesh, occlusion_rims};
 use crate::solver::Preconditioner;
 
 fn node_error(e: IntegrationError) -> NodeError {
@@ -361,6 +361,10 @@ econ_engine::params! {
         /// Also drop faces across depth discontinuities: an edge whose depth change differs from what the normals at
         /// its ends predict by more than this, world units (×256 px at 512²; in px with `units: "px"`). 0 = off (ECON).
         max_depth_jump: f64 = 0.0,
+        /// Also drop the rim pixels of occluding limbs that integration joined to the surface behind them (a grazing
+        /// normal whose inward neighbour lies across a far larger step than it predicts): the one-pixel lips that
+        /// show as fins in side views where a limb passes in front of another. Off = ECON.
+        drop_occlusion_rims: bool = false,
         /// CG preconditioner: "multigrid" (fast) or "jacobi" (the reference's).
         preconditioner: String = "multigrid".to_string(),
     }
@@ -395,7 +399,8 @@ impl Node for DbiniNode {
     // 4: the robust prior starts from the converged quadratic stage again (10·tol cost the
     //    poses seed 6 0.2 cm of Chamfer) and shifts by ECON's plain mean offset; only the
     //    damping of VERSION 3 stays.
-    const VERSION: u32 = 4;
+    // 5: `drop_occlusion_rims` (off by default: then the outputs are VERSION 4's).
+    const VERSION: u32 = 5;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \
         and the two 2.5D meshes.";
@@ -503,10 +508,19 @@ impl Node for DbiniNode {
         fn jumps(normal: &[[f64; 3]], max_jump: f64) -> Option<DepthJumps<'_>> {
             (max_jump > 0.0).then_some(DepthJumps { normal, max_jump })
         }
+        let without_rims = |z: &[f64], normal: &[[f64; 3]], facing: Facing, prior: &DepthPrior| -> Vec<bool> {
+            if !params.drop_occlusion_rims {
+                return keep.clone();
+            }
+            let rims = occlusion_rims(&grid, z, normal, facing, RimPrior { depth_px: &prior.value, valid: &prior.valid });
+            keep.iter().zip(rims).map(|(&k, rim)| k && !rim).collect()
+        };
+        let keep_front = without_rims(z_front, &normal_front, Facing::TowardCamera, &p_front);
+        let keep_back = without_rims(z_back, &normal_back, Facing::AwayFromCamera, &p_back);
         let mesh_front = grid_mesh(
             &grid,
             &orthographic_positions(&grid, z_front, scale),
-            &keep,
+            &keep_front,
             Facing::TowardCamera,
             params.min_face_normal_z,
             jumps(&normal_front, params.max_depth_jump),
@@ -514,7 +528,7 @@ impl Node for DbiniNode {
         let mesh_back = grid_mesh(
             &grid,
             &orthographic_positions(&grid, z_back, scale),
-            &keep,
+            &keep_back,
             Facing::AwayFromCamera,
             params.min_face_normal_z,
             jumps(&normal_back, params.max_depth_jump),

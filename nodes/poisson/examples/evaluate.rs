@@ -1,7 +1,7 @@
 //! Reconstructs a PLY point file and reports time, size, topology, volume and exact P2S
 //! distances against a ground-truth mesh: `cargo run --release -p econ-poisson --example
 //! evaluate -- POINTS.ply GT.ply DEPTH [DIAG] [OUT.ply] [key=value ...]`; the `key=value`
-//! arguments override settings (`iterations`, `point_weight`, `samples_per_node`, `scale`,
+//! arguments override settings (`degree`, `iterations`, `point_weight`, `samples_per_node`, `scale`,
 //! `full_depth`), `mesh=PATH` scores that mesh instead of reconstructing, and `regions=1`
 //! splits the GT→output mean by region of the human.
 
@@ -30,6 +30,7 @@ fn main() {
     for o in &overrides {
         let (key, value) = o.split_once('=').expect("key=value");
         match key {
+            "degree" => settings.degree = value.parse().expect("degree"),
             "iterations" => settings.iterations = value.parse().expect("iterations"),
             "point_weight" => settings.point_weight = value.parse().expect("point_weight"),
             "samples_per_node" => settings.samples_per_node = value.parse().expect("samples_per_node"),

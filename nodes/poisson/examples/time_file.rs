@@ -1,6 +1,7 @@
 //! Times only the reconstruction of a PLY point file (no scoring): `cargo run --release -p
-//! econ-poisson --example time_file -- POINTS.ply DEPTH [THREADS] [OUT.ply]`; prints the wall
-//! time, the run counters and a digest of the output mesh (to compare runs bit for bit).
+//! econ-poisson --example time_file -- POINTS.ply DEPTH [THREADS] [OUT.ply] [degree=D]
+//! [point_weight=A]`; prints the wall time, the run counters and a digest of the output mesh
+//! (to compare runs bit for bit).
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -9,16 +10,23 @@ use std::time::Instant;
 use econ_poisson::{reconstruct, PoissonSettings};
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
+    let (overrides, args): (Vec<String>, Vec<String>) = std::env::args().partition(|a| a.contains('='));
     if args.len() < 3 {
-        eprintln!("usage: time_file POINTS.ply DEPTH [THREADS] [OUT.ply]");
+        eprintln!("usage: time_file POINTS.ply DEPTH [THREADS] [OUT.ply] [degree=D] [point_weight=A]");
         std::process::exit(2);
     }
     let cloud = econ_io::read_ply(Path::new(&args[1])).expect("points");
     let depth: u32 = args[2].parse().expect("depth");
     let threads: usize = args.get(3).map(|s| s.parse().expect("threads")).unwrap_or(0);
     let normals = cloud.normals.clone().expect("normals");
-    let settings = PoissonSettings { depth, ..PoissonSettings::default() };
+    let mut settings = PoissonSettings { depth, ..PoissonSettings::default() };
+    for o in &overrides {
+        match o.split_once('=') {
+            Some(("degree", v)) => settings.degree = v.parse().expect("degree"),
+            Some(("point_weight", v)) => settings.point_weight = v.parse().expect("point_weight"),
+            _ => panic!("unknown setting {o}"),
+        }
+    }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
     let t0 = Instant::now();
     let (positions, triangles, stats) =

@@ -161,7 +161,7 @@ impl Segments {
 
 /// Whether block `bi` has a slot where `keep` holds, and if so, per axis, whether such a slot
 /// lies within `lo_reach` slots of its low face and within `hi_reach` of its high face.
-fn kept_near_faces(bi: usize, keep: &impl Fn(usize) -> bool, lo_reach: i32, hi_reach: i32) -> Option<([bool; 3], [bool; 3])> {
+pub(crate) fn kept_near_faces(bi: usize, keep: &impl Fn(usize) -> bool, lo_reach: i32, hi_reach: i32) -> Option<([bool; 3], [bool; 3])> {
     let mut lo = [false; 3];
     let mut hi = [false; 3];
     let mut any = false;
@@ -338,7 +338,7 @@ pub(crate) fn prolong_cells(coarse_layout: &Layout, coarse: &[f32], fine_layout:
 /// Applies a 1-D refinement rule separably (x, then y, then z) to a gathered `n³` box (x
 /// fastest, `n` ≤ 6), filling the 8³ fine block `out`. `refine(src, stride, c)` gives fine
 /// coordinate `c` from the coarse values `src[0], src[stride], …` along one axis.
-fn refine_box_to_block(buf: &[f32], n: usize, refine: impl Fn(&[f32], usize, usize) -> f32, out: &mut [f32]) {
+pub(crate) fn refine_box_to_block(buf: &[f32], n: usize, refine: impl Fn(&[f32], usize, usize) -> f32, out: &mut [f32]) {
     debug_assert!(n <= 6 && buf.len() >= n * n * n && out.len() == BLOCK_NODES);
     let mut t1 = [0.0f32; 6 * 6 * 8];
     for zy in 0..n * n {

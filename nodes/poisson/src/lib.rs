@@ -7,6 +7,7 @@
 mod extract;
 mod grid;
 mod operator;
+mod quadratic;
 mod solver;
 
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec, RegistryError};
@@ -33,8 +34,10 @@ pub enum PoissonError {
     BadWeight { index: usize },
     #[error("all points coincide: there is no extent to reconstruct")]
     Coincident,
-    #[error("octree depth {depth} is outside 1..=16")]
+    #[error("octree depth {depth} is outside 1..=16 (2..=16 for degree 2)")]
     Depth { depth: u32 },
+    #[error("B-spline degree {degree} is not 1 or 2")]
+    Degree { degree: u32 },
     #[error(
         "octree depth {depth} would need at least {:.1} GiB, more than the limit of {:.1} GiB",
         *needed_bytes as f64 / (1u64 << 30) as f64,
@@ -60,7 +63,9 @@ econ_engine::params! {
         depth: u32 = 10,
         /// Screening weight α (0 = unscreened Poisson).
         point_weight: f64 = 2.0,
-        /// B-spline degree; degree 1 (trilinear hats) is implemented.
+        /// B-spline degree: 1 (trilinear hat functions on the grid nodes) or 2 (triquadratic
+        /// B-splines on the grid cells: smoother and more accurate, slower). `point_weight`
+        /// stays as given: PoissonRecon's own default for degree 2 is 4 (2 × degree).
         degree: u32 = 1,
         /// Samples per node that set each sample's splatting depth (higher for noisy data).
         samples_per_node: f64 = 1.5,
@@ -88,8 +93,10 @@ impl Params for PoissonParams {
         if !(self.point_weight.is_finite() && self.point_weight >= 0.0) {
             problems.push(ParamProblem::new("point_weight", "must be a finite number >= 0"));
         }
-        if self.degree != 1 {
-            problems.push(ParamProblem::new("degree", "only degree 1 is implemented"));
+        if !(1..=2).contains(&self.degree) {
+            problems.push(ParamProblem::new("degree", "must be 1 or 2"));
+        } else if self.degree == 2 && self.depth < 2 {
+            problems.push(ParamProblem::new("depth", "must be >= 2 for degree 2"));
         }
         if !(self.samples_per_node.is_finite() && self.samples_per_node > 0.0) {
             problems.push(ParamProblem::new("samples_per_node", "must be > 0"));
@@ -117,6 +124,7 @@ impl PoissonParams {
     pub fn settings(&self) -> PoissonSettings {
         PoissonSettings {
             depth: self.depth,
+            degree: self.degree,
             point_weight: self.point_weight,
             samples_per_node: self.samples_per_node,
             scale: self.scale,

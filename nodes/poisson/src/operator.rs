@@ -52,6 +52,18 @@ const CORNER_OFFSETS: [usize; 8] = [0, 1, HALO, HALO + 1, HALO * HALO, HALO * HA
 /// Local-index offsets of the 8 corners of a cell within a block.
 const LOCAL_OFFSETS: [i16; 8] = [0, 1, 8, 9, 64, 65, 72, 73];
 
+/// A symmetric positive (semi-)definite band system applied matrix-free: `out = A input`,
+/// returning `input · out` (summed per block in block order, so deterministic).
+pub(crate) trait BandOperator: Sync {
+    fn apply(&self, input: &[f32], out: &mut [f32]) -> f64;
+}
+
+impl BandOperator for Operator<'_> {
+    fn apply(&self, input: &[f32], out: &mut [f32]) -> f64 {
+        Operator::apply(self, input, out)
+    }
+}
+
 pub(crate) struct Operator<'a> {
     layout: &'a Layout,
     neighbours: Vec<[u32; 27]>,
@@ -313,7 +325,7 @@ fn aggregate_cells(start: Vec<u32>, samples: Vec<BlockSample>) -> Screening {
 /// `x` (`x += y`); stops after `max_iters` or when the residual has dropped by `rel_tol`.
 /// Consumes the right-hand side (it becomes the residual) and the diagonal (it becomes its
 /// inverse), so that the finest level holds no extra vectors.
-pub(crate) fn conjugate_gradient(op: &Operator<'_>, mut diag: Vec<f32>, rhs: Vec<f32>, x: &mut [f32], max_iters: usize, rel_tol: f64) {
+pub(crate) fn conjugate_gradient(op: &impl BandOperator, mut diag: Vec<f32>, rhs: Vec<f32>, x: &mut [f32], max_iters: usize, rel_tol: f64) {
     let n = rhs.len();
     let mut r = rhs;
     // Jacobi: z = r / diag (0 where the diagonal vanishes), as a multiplication.

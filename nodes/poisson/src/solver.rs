@@ -34,6 +34,9 @@ use crate::PoissonError;
 #[derive(Debug, Clone)]
 pub struct PoissonSettings {
     pub depth: u32,
+    /// B-spline degree: 1 (trilinear hat functions on the grid nodes) or 2 (triquadratic
+    /// B-splines centred on the grid cells).
+    pub degree: u32,
     pub point_weight: f64,
     pub samples_per_node: f64,
     pub scale: f64,
@@ -48,6 +51,7 @@ impl Default for PoissonSettings {
     fn default() -> Self {
         PoissonSettings {
             depth: 10,
+            degree: 1,
             point_weight: 2.0,
             samples_per_node: 1.5,
             scale: 1.1,
@@ -70,9 +74,9 @@ pub struct PoissonStats {
 }
 
 /// The unit-cube frame of the reconstruction.
-struct Cube {
-    origin: [f64; 3],
-    side: f64,
+pub(crate) struct Cube {
+    pub origin: [f64; 3],
+    pub side: f64,
 }
 
 struct LevelPoints {
@@ -106,7 +110,7 @@ fn corner(base: [i32; 3], k: usize) -> [i32; 3] {
 
 /// Quadratic B-spline weights of `u` at `level`: the first of the 3×3×3 cells whose splines
 /// (centred on cell centres, support 3 cells) cover `u`, and the 3 weights per axis.
-fn quadratic_weights(u: [f64; 3], level: u32) -> ([i32; 3], [[f32; 3]; 3]) {
+pub(crate) fn quadratic_weights(u: [f64; 3], level: u32) -> ([i32; 3], [[f32; 3]; 3]) {
     let n = (1u32 << level) as f64;
     let mut first = [0i32; 3];
     let mut w = [[0f32; 3]; 3];
@@ -214,7 +218,9 @@ pub fn reconstruct(
 ) -> Result<(Vec<[f32; 3]>, Vec<[u32; 3]>, PoissonStats), PoissonError> {
     let cube = check_input(positions, normals, weights, settings)?;
     let depth = settings.depth;
-    let l0 = settings.full_depth.min(depth).max(1);
+    // Degree 2 needs at least 4 cells per axis on its coarsest level (its boundary functions
+    // fold one cell deep at both ends).
+    let l0 = settings.full_depth.min(depth).max(if settings.degree == 2 { 2 } else { 1 });
     let units: Vec<[f64; 3]> = positions
         .iter()
         .map(|p| std::array::from_fn(|a| (p[a] as f64 - cube.origin[a]) / cube.side))
@@ -318,6 +324,12 @@ pub fn reconstruct(
         field_v = Some((layout, v));
     }
     let (v_layout, v) = field_v.ok_or(PoissonError::Failed("no levels".into()))?;
+    if settings.degree == 2 {
+        let problem = crate::quadratic::Problem { units: &units, areas: &areas, total_area, cube: &cube, settings, l0 };
+        let (mesh, mut stats) = crate::quadratic::solve(&problem, v_layout, v, cancelled)?;
+        stats.mean_splat_depth = mean_splat_depth;
+        return Ok((mesh.0, mesh.1, stats));
+    }
 
     // Divergence right-hand side on the finest level: b_n = ∫ ∇φ_n · V. Cell c's spline
     // reaches nodes c-1 ..= c+2.
@@ -503,7 +515,7 @@ pub fn reconstruct(
                     "iso-value {iso_value} outside the tracked band ±{iso_band}: the normals may be inconsistent"
                 )));
             }
-            mesh = polygonise(&layout, &field, iso_value, &cube);
+            mesh = polygonise(&layout, &field, iso_value, &cube, None);
             // Closed pieces enclosing less than one finest cell are below the resolution of
             // the field: a pocket of the level set, e.g. air trapped between toes that fused
             // across a gap narrower than the splatting kernel.
@@ -666,17 +678,17 @@ fn cell_values(buf: &[f32], c: [usize; 3], stride: usize) -> [f32; 8] {
 
 /// Field values by node through a small direct-mapped cache of block lookups (consecutive
 /// cells, sorted with z fastest, revisit the same few blocks).
-struct CachedField<'a> {
+pub(crate) struct CachedField<'a> {
     layout: &'a Layout,
     field: &'a [f32],
     lines: [(u64, u32); 64],
 }
 
 impl<'a> CachedField<'a> {
-    fn new(layout: &'a Layout, field: &'a [f32]) -> Self {
+    pub(crate) fn new(layout: &'a Layout, field: &'a [f32]) -> Self {
         CachedField { layout, field, lines: [(u64::MAX, u32::MAX); 64] }
     }
-    fn value(&mut self, n: [i32; 3]) -> f32 {
+    pub(crate) fn value(&mut self, n: [i32; 3]) -> f32 {
         if n.iter().any(|&c| c < 0) {
             return f32::NAN;
         }
@@ -704,7 +716,17 @@ impl<'a> CachedField<'a> {
 /// vertex numbers in cell order (sequential, a hash map per grid edge; a loop of ≥ 5 vertices
 /// numbers its centre right after its own new vertices); the edge vertices' positions
 /// (parallel); centres and triangles ring by ring.
-fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+///
+/// `quadratic`: for degree 2, the finest level's B-spline coefficients (cell-indexed), from
+/// which each edge vertex is placed at the exact root of the field along its edge (a
+/// quadratic); `None` places it by the Hermite fit to the node values ([`edge_root`]).
+pub(crate) fn polygonise(
+    layout: &Layout,
+    field: &[f32],
+    iso: f32,
+    cube: &Cube,
+    quadratic: Option<(&Layout, &[f32])>,
+) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
     let cells = scan_cells(layout, field, |mn, mx| mn < iso && mx >= iso);
     let n_axis = layout.n_max as u64 + 1;
     let scale = cube.side / layout.n_max as f64;
@@ -777,6 +799,7 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
         .par_chunks(CHUNK)
         .flat_map_iter(|edges| {
             let mut values_of = CachedField::new(layout, field);
+            let mut coefficients_of = quadratic.map(|(l, f)| CachedField::new(l, f));
             edges
                 .iter()
                 .map(|&(n0, axis)| {
@@ -786,7 +809,14 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
                     let axis = axis as usize;
                     let mut n1 = n0;
                     n1[axis] += 1;
-                    let t = edge_root(&mut |n| values_of.value(n), n0, n1, axis, iso).clamp(1e-3, 1.0 - 1e-3);
+                    let t = match &mut coefficients_of {
+                        None => edge_root(&mut |n| values_of.value(n), n0, n1, axis, iso),
+                        Some(c) => crate::quadratic::edge_root(&mut |n| c.value(n), n0, axis, layout.n_max, iso).unwrap_or_else(|| {
+                            let (x0, x1) = (values_of.value(n0) as f64, values_of.value(n1) as f64);
+                            (iso as f64 - x0) / (x1 - x0)
+                        }),
+                    }
+                    .clamp(1e-3, 1.0 - 1e-3);
                     let mut p = [0f32; 3];
                     for a in 0..3 {
                         let g = n0[a] as f64 + if a == axis { t } else { 0.0 };
@@ -841,7 +871,7 @@ fn polygonise(layout: &Layout, field: &[f32], iso: f32, cube: &Cube) -> (Vec<[f3
 
 /// Removes the connected components whose enclosed volume (in absolute value) is below
 /// `min_volume`, always keeping the one of largest volume, and drops their vertices.
-fn drop_subcell_components(positions: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, min_volume: f64) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+pub(crate) fn drop_subcell_components(positions: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, min_volume: f64) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
     let n = positions.len();
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(p: &mut [u32], mut x: u32) -> u32 {
@@ -977,6 +1007,12 @@ fn check_input(
     if !(1..=16).contains(&settings.depth) {
         return Err(PoissonError::Depth { depth: settings.depth });
     }
+    if !(1..=2).contains(&settings.degree) {
+        return Err(PoissonError::Degree { degree: settings.degree });
+    }
+    if settings.degree == 2 && settings.depth < 2 {
+        return Err(PoissonError::Depth { depth: settings.depth });
+    }
     let mut lo = [f64::MAX; 3];
     let mut hi = [f64::MIN; 3];
     for p in positions {
@@ -1000,7 +1036,7 @@ const BYTES_PER_SLOT: u64 = 4 * 12;
 
 /// Refuses a run before allocating when the finest band alone would exceed the limit: the
 /// band is at least the blocks holding the samples, about doubled by splat kernels and halos.
-fn estimate_memory(n_sample_blocks: usize, settings: &PoissonSettings) -> Result<(), PoissonError> {
+pub(crate) fn estimate_memory(n_sample_blocks: usize, settings: &PoissonSettings) -> Result<(), PoissonError> {
     let needed = n_sample_blocks as u64 * BLOCK_NODES as u64 * BYTES_PER_SLOT * 2;
     if needed > settings.max_memory_bytes {
         return Err(PoissonError::Memory { depth: settings.depth, needed_bytes: needed, limit_bytes: settings.max_memory_bytes });

@@ -160,3 +160,68 @@ fn unscreened_reconstruction_finds_its_iso_surface() {
     let vol = common::volume(&v, &t);
     assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
 }
+
+#[test]
+fn degree_2_sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
+    let (p, n) = sphere_points(100_000, 7);
+    let settings = PoissonSettings { depth: 9, degree: 2, point_weight: 4.0, ..PoissonSettings::default() };
+    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+    let topo = common::topology(v.len(), &t);
+    assert_closed_manifold_oriented(&topo);
+    assert_eq!((topo.n_components, topo.euler), (1, 2));
+    let vol = common::volume(&v, &t);
+    let exact = 4.0 / 3.0 * std::f64::consts::PI;
+    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
+    let mean_err = v.iter().map(|q| ((q[0] as f64).hypot(q[1] as f64).hypot(q[2] as f64) - 1.0).abs()).sum::<f64>() / v.len() as f64;
+    assert!(mean_err < 1.4e-4, "mean radial error {mean_err}");
+}
+
+#[test]
+fn degree_2_torus_at_depth_9_has_euler_characteristic_zero_and_the_analytic_volume() {
+    let (p, n) = torus_points(100_000, 11);
+    let settings = PoissonSettings { depth: 9, degree: 2, point_weight: 4.0, ..PoissonSettings::default() };
+    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+    let topo = common::topology(v.len(), &t);
+    assert_closed_manifold_oriented(&topo);
+    assert_eq!((topo.n_components, topo.euler), (1, 0));
+    let vol = common::volume(&v, &t);
+    let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.4f64.powi(2);
+    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
+}
+
+#[test]
+fn degree_2_runs_through_the_node_and_bad_degrees_are_refused() {
+    let mut reg = NodeRegistry::new();
+    econ_poisson::register(&mut reg).unwrap();
+    let node = reg.node("poisson").unwrap();
+    let params = node.parse_params("(depth: 6, degree: 2, threads: 1)").unwrap();
+    let (p, n) = sphere_points(20_000, 5);
+    let mut inputs = Inputs::default();
+    inputs.insert("points", PointCloud { positions: p.clone(), normals: Some(n.clone()), weights: None });
+    let cancel = AtomicBool::new(false);
+    let ctx = NodeContext::new("poisson", 1, Path::new("."), &NoProgress, &cancel);
+    let out = node.run(&ctx, params.as_ref(), &inputs).unwrap();
+    let mesh = out.get::<Mesh>("mesh").unwrap();
+    let topo = common::topology(mesh.n_vertices(), &mesh.triangles);
+    assert_closed_manifold_oriented(&topo);
+    assert_eq!(topo.euler, 2);
+    let bad = node.parse_params("(degree: 3)").unwrap();
+    let err = node.run(&ctx, bad.as_ref(), &inputs).err().unwrap();
+    assert!(err.to_string().contains("degree"), "{err}");
+    let s = PoissonSettings { depth: 6, degree: 0, ..PoissonSettings::default() };
+    assert!(matches!(reconstruct(&p, &n, None, &s, &|| false), Err(PoissonError::Degree { degree: 0 })));
+    let s = PoissonSettings { depth: 1, degree: 2, ..PoissonSettings::default() };
+    assert!(matches!(reconstruct(&p, &n, None, &s, &|| false), Err(PoissonError::Depth { depth: 1 })));
+}
+
+#[test]
+fn degree_2_unscreened_finds_its_iso_surface() {
+    let (p, n) = sphere_points(20_000, 13);
+    let settings = PoissonSettings { depth: 7, degree: 2, point_weight: 0.0, scale: 2.0, ..PoissonSettings::default() };
+    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+    let topo = common::topology(v.len(), &t);
+    assert_closed_manifold_oriented(&topo);
+    assert_eq!((topo.n_components, topo.euler), (1, 2));
+    let vol = common::volume(&v, &t);
+    assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
+}

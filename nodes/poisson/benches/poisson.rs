@@ -25,11 +25,12 @@ fn main() {
     divan::main();
 }
 
-/// Ours on `threads` rayon threads (0 = all).
-fn ours(bencher: divan::Bencher, depth: u32, threads: usize) {
+/// Ours on `threads` rayon threads (0 = all), B-spline degree `degree` (degree 2 with
+/// PoissonRecon's point weight for it, 4).
+fn ours(bencher: divan::Bencher, depth: u32, threads: usize, degree: u32) {
     let cloud = econ_io::read_ply(Path::new(HUMAN)).expect("human_200k.ply from ../shared/data/psr");
     let normals = cloud.normals.clone().expect("normals");
-    let settings = PoissonSettings { depth, ..PoissonSettings::default() };
+    let settings = PoissonSettings { depth, degree, point_weight: 2.0 * degree as f64, ..PoissonSettings::default() };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
     bencher.bench_local(|| {
         pool.install(|| reconstruct(&cloud.positions, &normals, None, &settings, &|| false).expect("reconstruction"))
@@ -38,16 +39,27 @@ fn ours(bencher: divan::Bencher, depth: u32, threads: usize) {
 
 #[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
 fn human_200k(bencher: divan::Bencher, depth: u32) {
-    ours(bencher, depth, 0);
+    ours(bencher, depth, 0, 1);
 }
 
 #[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
 fn human_200k_one_thread(bencher: divan::Bencher, depth: u32) {
-    ours(bencher, depth, 1);
+    ours(bencher, depth, 1, 1);
 }
 
-/// PoissonRecon on the same points and depth; `one_thread` picks `--parallel 2` (none).
-fn poissonrecon(bencher: divan::Bencher, depth: u32, one_thread: bool) {
+#[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
+fn human_200k_degree_2(bencher: divan::Bencher, depth: u32) {
+    ours(bencher, depth, 0, 2);
+}
+
+#[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
+fn human_200k_degree_2_one_thread(bencher: divan::Bencher, depth: u32) {
+    ours(bencher, depth, 1, 2);
+}
+
+/// PoissonRecon on the same points and depth; `one_thread` picks `--parallel 2` (none);
+/// `degree` 2 runs `--degree 2` with its default point weight for it (`--pointWeight 4`).
+fn poissonrecon(bencher: divan::Bencher, depth: u32, one_thread: bool, degree: u32) {
     let Some(binary) = std::env::var_os("POISSONRECON_BIN") else {
         eprintln!("POISSONRECON_BIN is not set: PoissonRecon is not timed");
         return;
@@ -56,6 +68,9 @@ fn poissonrecon(bencher: divan::Bencher, depth: u32, one_thread: bool) {
     bencher.bench_local(|| {
         let mut c = Command::new(&binary);
         c.args(["--in", HUMAN, "--out"]).arg(&out).args(["--depth", &depth.to_string()]);
+        if degree == 2 {
+            c.args(["--degree", "2", "--pointWeight", "4"]);
+        }
         if one_thread {
             c.args(["--parallel", "2"]);
         } else {
@@ -69,12 +84,17 @@ fn poissonrecon(bencher: divan::Bencher, depth: u32, one_thread: bool) {
 
 #[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
 fn poissonrecon_human_200k(bencher: divan::Bencher, depth: u32) {
-    poissonrecon(bencher, depth, false);
+    poissonrecon(bencher, depth, false, 1);
+}
+
+#[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
+fn poissonrecon_human_200k_degree_2(bencher: divan::Bencher, depth: u32) {
+    poissonrecon(bencher, depth, false, 2);
 }
 
 #[divan::bench(args = [9, 10], sample_count = 2, sample_size = 1)]
 fn poissonrecon_human_200k_one_thread(bencher: divan::Bencher, depth: u32) {
-    poissonrecon(bencher, depth, true);
+    poissonrecon(bencher, depth, true, 1);
 }
 
 /// Open3D on the same points and depth (`n_threads` = 1 or −1 = all), timed inside Python.

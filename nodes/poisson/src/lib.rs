@@ -63,9 +63,8 @@ econ_engine::params! {
         depth: u32 = 10,
         /// Screening weight α (0 = unscreened Poisson).
         point_weight: f64 = 2.0,
-        /// B-spline degree: 1 (trilinear hat functions on the grid nodes) or 2 (triquadratic
-        /// B-splines on the grid cells: smoother and more accurate, slower). `point_weight`
-        /// stays as given: PoissonRecon's own default for degree 2 is 4 (2 × degree).
+        /// B-spline degree: 1 (trilinear, on the grid nodes) or 2 (triquadratic, on the grid
+        /// cells); set `point_weight: 4.0` with degree 2 (PoissonRecon's default for it).
         degree: u32 = 1,
         /// Samples per node that set each sample's splatting depth (higher for noisy data).
         samples_per_node: f64 = 1.5,

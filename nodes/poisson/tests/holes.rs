@@ -35,10 +35,12 @@ struct HoleReport {
     n_outside_bbox: usize,
 }
 
-fn measure(depth: u32) -> HoleReport {
+fn measure(depth: u32, degree: u32) -> HoleReport {
     let cloud = econ_io::read_ply(&Path::new(PSR).join("human_holes.ply")).unwrap();
     let gt = econ_io::read_ply(&Path::new(PSR).join("human_gt.ply")).unwrap();
-    let settings = PoissonSettings { depth, ..PoissonSettings::default() };
+    // Degree 2 with PoissonRecon's point weight for it (2 × degree).
+    let point_weight = 2.0 * degree as f64;
+    let settings = PoissonSettings { depth, degree, point_weight, ..PoissonSettings::default() };
     let (v, t, _) = reconstruct(&cloud.positions, cloud.normals.as_ref().unwrap(), None, &settings, &|| false).unwrap();
     let topology = common::topology(v.len(), &t);
     let out_grid = common::TriangleGrid::new(&v, &t);
@@ -88,7 +90,7 @@ fn check(r: &HoleReport) {
 
 #[test]
 fn human_holes_at_depth_8_are_filled_smoothly() {
-    let r = measure(8);
+    let r = measure(8, 1);
     eprintln!("{r:#?}");
     check(&r);
 }
@@ -97,7 +99,15 @@ fn human_holes_at_depth_8_are_filled_smoothly() {
 /// slow for the test suite).
 #[test]
 fn human_holes_at_depth_9_are_filled_smoothly() {
-    let r = measure(9);
+    let r = measure(9, 1);
     eprintln!("depth 9: {r:#?}");
     check(&r);
 }
+
+#[test]
+fn human_holes_at_depth_8_are_filled_smoothly_with_degree_2() {
+    let r = measure(8, 2);
+    eprintln!("degree 2: {r:#?}");
+    check(&r);
+}
+

@@ -66,6 +66,7 @@ fn sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
     // Vertices on the unit sphere: PoissonRecon d9 reaches 6.7e-5 mean |r − 1| (sym-P2S abs);
     // allow 2× that for the mean radial error of the vertices.
     let mean_err = v.iter().map(|q| ((q[0] as f64).hypot(q[1] as f64).hypot(q[2] as f64) - 1.0).abs()).sum::<f64>() / v.len() as f64;
+    eprintln!("sphere: volume / exact − 1 = {:.2e}, mean radial error {mean_err:.3e}", vol / exact - 1.0);
     assert!(mean_err < 1.4e-4, "mean radial error {mean_err}");
 }
 
@@ -171,8 +172,9 @@ fn degree_2_sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
     assert_eq!((topo.n_components, topo.euler), (1, 2));
     let vol = common::volume(&v, &t);
     let exact = 4.0 / 3.0 * std::f64::consts::PI;
-    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
     let mean_err = v.iter().map(|q| ((q[0] as f64).hypot(q[1] as f64).hypot(q[2] as f64) - 1.0).abs()).sum::<f64>() / v.len() as f64;
+    eprintln!("degree 2 sphere: volume / exact − 1 = {:.2e}, mean radial error {mean_err:.3e}", vol / exact - 1.0);
+    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
     assert!(mean_err < 1.4e-4, "mean radial error {mean_err}");
 }
 
@@ -186,6 +188,7 @@ fn degree_2_torus_at_depth_9_has_euler_characteristic_zero_and_the_analytic_volu
     assert_eq!((topo.n_components, topo.euler), (1, 0));
     let vol = common::volume(&v, &t);
     let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.4f64.powi(2);
+    eprintln!("degree 2 torus: volume / exact − 1 = {:.2e}", vol / exact - 1.0);
     assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
 }
 
@@ -224,4 +227,22 @@ fn degree_2_unscreened_finds_its_iso_surface() {
     assert_eq!((topo.n_components, topo.euler), (1, 2));
     let vol = common::volume(&v, &t);
     assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
+}
+
+#[test]
+fn degree_2_at_shallow_depths_gives_closed_spheres() {
+    // Depths 3–5: the coarsest level is the finest (8–32 cells per axis) and the folded face
+    // functions matter. (At depth 2, 4 cells of 0.55 per axis, the smooth field reaches the
+    // cube's faces and the surface is cut open there, as an unscreened field in a tight cube.)
+    let (p, n) = sphere_points(5_000, 17);
+    for depth in 3..=5 {
+        let settings = PoissonSettings { depth, degree: 2, point_weight: 4.0, ..PoissonSettings::default() };
+        let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+        let topo = common::topology(v.len(), &t);
+        assert_closed_manifold_oriented(&topo);
+        assert!(!t.is_empty(), "depth {depth}: a surface");
+        if depth <= 4 {
+            assert_eq!((topo.n_components, topo.euler), (1, 2), "depth {depth}");
+        }
+    }
 }

@@ -1187,8 +1187,10 @@ mod tests {
                 }
             }
         }
-        // The folded basis is a partition of unity: Σ_o ∫ φ_c φ_o = ∫ φ_c; stiffness rows sum to 0.
+        // The folded basis is a partition of unity, so Σ_o ∫ φ_c φ_o = ∫ φ_c, which folding keeps
+        // at 1 (the reflected part of a face spline lands inside); stiffness rows sum to 0.
         for c in 0..n as usize {
+            assert!((taps.mass[c].iter().sum::<f32>() - 1.0).abs() < 1e-6, "row {c}: {:?}", taps.mass[c]);
             assert!(taps.stiffness[c].iter().sum::<f32>().abs() < 1e-6);
         }
         // Neumann: the folded basis has zero derivative at both faces.

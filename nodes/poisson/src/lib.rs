@@ -160,6 +160,10 @@ impl Node for PoissonNode {
             .num_threads(threads)
             .build()
             .map_err(|e| NodeError::failed(format!("thread pool: {e}")))?;
+        if params.degree == 2 && params.point_weight == PoissonParams::default().point_weight {
+            // Measured on human_200k: degree 2 at α = 2 is less accurate than degree 1 at depths 8–9.
+            ctx.warn("degree 2 with point_weight 2 (degree 1's default): PoissonRecon uses 4 for degree 2, set `point_weight: 4.0`");
+        }
         ctx.progress(0.0, "screened Poisson reconstruction");
         let cancelled = || ctx.check_cancelled().is_err();
         let result = pool.install(|| {

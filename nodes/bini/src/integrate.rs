@@ -13,6 +13,7 @@ use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
     SLOT_UP,
 };
+use crate::stencil::{Coef, StencilCg, threads_for};
 
 /// Errors of the integration algorithms.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -115,6 +116,12 @@ pub struct IrlsSettings {
     pub cg_tol: f64,
     pub cg_max_iter: usize,
     pub preconditioner: Preconditioner,
+    /// BiNI with [`Preconditioner::Jacobi`] only: store the operator's coefficients in f32
+    /// (the vectors and the arithmetic stay f64). The passes stream fewer bytes; the IRLS
+    /// trajectory moves by rounding (on DiLiGenT the CG counts differ from the official ones
+    /// by at most 2 per object, MADE by at most 0.2 %). Off by default: then the counts are
+    /// the official code's exactly.
+    pub jacobi_f32_operator: bool,
 }
 
 impl Default for IrlsSettings {
@@ -126,6 +133,7 @@ impl Default for IrlsSettings {
             cg_tol: 1e-3,
             cg_max_iter: 5000,
             preconditioner: Preconditioner::Jacobi,
+            jacobi_f32_operator: false,
         }
     }
 }
@@ -445,6 +453,8 @@ pub fn bini(
         }
     }
     let mut solver: Option<CgSolver> = None;
+    let mut stencil_f64: Option<StencilCg<f64>> = None;
+    let mut stencil_f32: Option<StencilCg<f32>> = None;
     let mut energies = Vec::new();
     let mut cg_iterations = 0;
     for iteration in 0..settings.max_iter {
@@ -458,7 +468,16 @@ pub fn bini(
             let offset = prior_offset(p, &z);
             shift_all(&mut z, offset);
         }
-        cg_iterations += solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z);
+        cg_iterations += if settings.preconditioner == Preconditioner::Jacobi {
+            // The reference's solver, matrix-free on the pixel grid (`stencil`).
+            if settings.jacobi_f32_operator {
+                stencil_step(&mut stencil_f32, grid, &op, settings, &rhs, &mut z)
+            } else {
+                stencil_step(&mut stencil_f64, grid, &op, settings, &rhs, &mut z)
+            }
+        } else {
+            solve_irls_step(&mut solver, &op, &coords, settings, &rhs, &mut z)
+        };
         let energy_old = energy;
         energy = update_weights(grid, field, &z, settings.k, EdgeWeights::Bini, &mut weights);
         energies.push(energy);
@@ -467,6 +486,23 @@ pub fn bini(
         }
     }
     Ok(IrlsResult { z, energies, cg_iterations })
+}
+
+/// One IRLS step's Jacobi-CG solve on the pixel grid (one layer): lays the grid out on the
+/// first iteration and copies the new operator in afterwards. Returns the CG steps taken.
+fn stencil_step<C: Coef>(
+    slot: &mut Option<StencilCg<C>>,
+    grid: &PixelGrid,
+    op: &Laplacian,
+    settings: &IrlsSettings,
+    rhs: &[f64],
+    z: &mut [f64],
+) -> usize {
+    let cg = slot.get_or_insert_with(|| {
+        StencilCg::new(&grid.pixels, grid.width, threads_for(grid.n_pixels(), rayon::current_num_threads()))
+    });
+    cg.update(op);
+    cg.solve(rhs, z, settings.cg_tol, settings.cg_max_iter).iterations
 }
 
 /// One IRLS step's linear solve: builds the CG solver (and its preconditioner hierarchy) on

@@ -6,6 +6,7 @@ pub mod mesh;
 mod nodes;
 mod par;
 mod solver;
+mod stencil;
 
 pub use grid::PixelGrid;
 pub use integrate::{

@@ -281,6 +281,7 @@ impl Node for BiniNode {
             cg_tol: params.cg_tol,
             cg_max_iter: params.cg_max_iter,
             preconditioner,
+            jacobi_f32_operator: false,
         };
         let mut monitor = irls_monitor(ctx);
         let result = bini(&grid, &field, prior.as_ref().map(|p| (p, params.lambda_prior)), &settings, &mut monitor)
@@ -473,6 +474,7 @@ impl Node for DbiniNode {
             cg_tol: params.cg_tol,
             cg_max_iter: params.cg_max_iter,
             preconditioner,
+            jacobi_f32_operator: false,
         };
         let lambdas = DbiniWeights {
             lambda_depth: params.lambda_depth,

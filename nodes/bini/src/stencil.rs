@@ -33,7 +33,8 @@
 
 use std::hint::spin_loop;
 use std::ops::Range;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -47,6 +48,8 @@ const MIN_CELLS_PER_THREAD: usize = 6_000;
 /// Chunk length of the rayon passes that copy the operator and vectors in and out (any
 /// length gives the same result: they only copy).
 const PAR_CHUNK: usize = 4096;
+/// CG steps the leader times before it decides whether the team is worth its barriers.
+const STEPS_BEFORE_SOLO: usize = 8;
 /// Spins at a barrier before yielding the core (a busy host may have descheduled the thread
 /// being waited for).
 const SPINS_BEFORE_YIELD: u32 = 500;
@@ -113,6 +116,9 @@ pub(crate) struct StencilCg<C> {
     /// Row ranges of the team's threads, balanced by cells.
     parts: Vec<Range<usize>>,
     isa: Isa,
+    /// Tests: the leader always goes on alone after the timed steps.
+    #[cfg(test)]
+    force_solo: bool,
 }
 
 impl<C: Coef> StencilCg<C> {
@@ -172,7 +178,12 @@ impl<C: Coef> StencilCg<C> {
             jacobi_inv: coef_zeros(),
         };
         let parts = split_rows(&rows, threads);
-        StencilCg { rows, cell_of_pixel, pixel_of_cell, coef, x: zeros(), r: zeros(), p: zeros(), q: zeros(), b: zeros(), parts, isa: Isa::detect() }
+        StencilCg { rows, cell_of_pixel, pixel_of_cell, coef, x: zeros(), r: zeros(), p: zeros(), q: zeros(), b: zeros(),
+            parts,
+            isa: Isa::detect(),
+            #[cfg(test)]
+            force_solo: false,
+        }
     }
 
     /// Copies the assembled operator (one layer, grid numbering; partner weights count only in
@@ -240,21 +251,24 @@ impl<C: Coef> StencilCg<C> {
             q: SharedVec::new(&mut self.q),
             partials: [0, 1].map(|_| (0..self.rows.len()).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect()),
             barrier: SpinBarrier::new(self.parts.len()),
+            go_solo: AtomicBool::new(false),
+            #[cfg(test)]
+            force_solo: self.force_solo,
             isa: self.isa,
             rel_tol,
             max_iter,
         };
         let parts = &self.parts;
         if parts.len() == 1 {
-            return team.work(parts[0].clone());
+            return team.work(parts[0].clone(), true);
         }
         std::thread::scope(|s| {
             let team = &team;
             for part in &parts[1..] {
                 let part = part.clone();
-                s.spawn(move || team.work(part));
+                s.spawn(move || team.work(part, false));
             }
-            team.work(parts[0].clone())
+            team.work(parts[0].clone(), true)
         })
     }
 }
@@ -349,6 +363,14 @@ impl SpinBarrier {
     }
 }
 
+/// A thread's view of the team's synchronisation.
+struct Clock {
+    /// No more barriers: one thread (or the leader alone) does all rows.
+    solo: bool,
+    /// The leader's start of the timed steps and its time spent waiting since.
+    timing: Option<(Instant, Duration)>,
+}
+
 /// What the team's threads share during one solve.
 struct Team<'a, C> {
     rows: &'a [Row],
@@ -363,6 +385,10 @@ struct Team<'a, C> {
     /// read the set, so one barrier per reduction suffices.
     partials: [Vec<[AtomicU64; 2]>; 2],
     barrier: SpinBarrier,
+    /// Set by the leader when it finishes the solve alone (see [`Team::work`]).
+    go_solo: AtomicBool,
+    #[cfg(test)]
+    force_solo: bool,
     isa: Isa,
     rel_tol: f64,
     max_iter: usize,
@@ -380,8 +406,8 @@ impl<C: Coef> Team<'_, C> {
 
     /// Waits for the team and returns the partial sums of set `*set` added in row order;
     /// the next reduction uses the other set.
-    fn reduce(&self, set: &mut usize) -> (f64, f64) {
-        self.barrier.wait();
+    fn reduce(&self, set: &mut usize, clock: &mut Clock) -> (f64, f64) {
+        self.wait(clock);
         let mut sums = (0.0, 0.0);
         for p in &self.partials[*set] {
             sums.0 += f64::from_bits(p[0].load(Ordering::Relaxed));
@@ -391,18 +417,43 @@ impl<C: Coef> Team<'_, C> {
         sums
     }
 
-    /// One thread's share of the CG solve over rows `part`.
-    fn work(&self, part: Range<usize>) -> usize {
-        self.work_body(part)
+    fn forced_solo(&self) -> bool {
+        #[cfg(test)]
+        return self.force_solo;
+        #[cfg(not(test))]
+        false
     }
 
-    /// Every thread computes the same scalars from the same sums, so all take the same
-    /// branches.
-    fn work_body(&self, part: Range<usize>) -> usize {
-        let own = self.cells(&part);
-        let base = own.start;
+    /// Waits for the team, unless the leader goes on alone; the leader times its waits.
+    fn wait(&self, clock: &mut Clock) {
+        if clock.solo {
+            return;
+        }
+        match &mut clock.timing {
+            Some((_, waited)) => {
+                let start = Instant::now();
+                self.barrier.wait();
+                *waited += start.elapsed();
+            }
+            None => self.barrier.wait(),
+        }
+    }
+
+    /// One thread's share of the CG solve over rows `part` (thread 0, the leader, has the
+    /// first part). Every thread computes the same scalars from the same sums, so all take
+    /// the same branches.
+    ///
+    /// On a busy host a thread of the team can lose its core for a scheduler tick, and every
+    /// barrier then waits for it. The leader therefore times the first [`STEPS_BEFORE_SOLO`]
+    /// steps: if it spent more time waiting at the barriers than computing, it finishes the
+    /// solve alone (the result is the same for any number of threads).
+    fn work(&self, part: Range<usize>, leader: bool) -> usize {
+        let mut part = part;
+        let mut own = self.cells(&part);
+        let mut base = own.start;
         let coef = self.coef;
         let mut set = 0;
+        let mut clock = Clock { solo: self.barrier.threads == 1, timing: None };
         // r = b − A x, z = D⁻¹r, p = z; sums ‖b‖², r·z.
         {
             // SAFETY: this pass writes only r and p at the own cells and reads x, which no
@@ -418,9 +469,12 @@ impl<C: Coef> Team<'_, C> {
                 self.store(set, k, sums);
             }
         }
-        let (b_norm_sq, mut rz) = self.reduce(&mut set);
+        let (b_norm_sq, mut rz) = self.reduce(&mut set, &mut clock);
         let tol_sq = self.rel_tol * self.rel_tol * b_norm_sq;
         let mut iterations = 0;
+        if leader && !clock.solo {
+            clock.timing = Some((Instant::now(), Duration::ZERO));
+        }
         while iterations < self.max_iter {
             {
                 // SAFETY: writes q at the own cells, reads p, which no thread writes here.
@@ -432,7 +486,7 @@ impl<C: Coef> Team<'_, C> {
                     self.store(set, k, (pq, 0.0));
                 }
             }
-            let (pq, _) = self.reduce(&mut set);
+            let (pq, _) = self.reduce(&mut set, &mut clock);
             if !(pq > 0.0) {
                 break;
             }
@@ -447,7 +501,7 @@ impl<C: Coef> Team<'_, C> {
                     self.store(set, k, sums);
                 }
             }
-            let (r_norm_sq, rz_new) = self.reduce(&mut set);
+            let (r_norm_sq, rz_new) = self.reduce(&mut set, &mut clock);
             iterations += 1;
             // x moves along p in the pass that replaces p (or alone at the end).
             // SAFETY: writes x and p at the own cells; reads r, written by nobody here.
@@ -459,7 +513,23 @@ impl<C: Coef> Team<'_, C> {
             let beta = rz_new / rz;
             rz = rz_new;
             new_direction(self.isa, alpha, beta, &r[own.clone()], &coef.jacobi_inv[own.clone()], x, p);
-            self.barrier.wait();
+            if iterations == STEPS_BEFORE_SOLO
+                && let Some((start, waited)) = clock.timing.take()
+                && (waited > start.elapsed() - waited || self.forced_solo())
+            {
+                self.go_solo.store(true, Ordering::Relaxed);
+            }
+            self.wait(&mut clock);
+            if !clock.solo && iterations == STEPS_BEFORE_SOLO && self.go_solo.load(Ordering::Relaxed) {
+                // Published before the barrier the team just passed.
+                if !leader {
+                    return iterations;
+                }
+                clock.solo = true;
+                part = 0..self.rows.len();
+                own = self.cells(&part);
+                base = own.start;
+            }
         }
         iterations
     }
@@ -480,12 +550,6 @@ impl Isa {
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::env::var_os("BINI_ISA").is_some_and(|v| v == "avx2") && std::arch::is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
-            }
-            if std::env::var_os("BINI_ISA").is_some_and(|v| v == "base") {
-                return Isa::Baseline;
-            }
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Isa::Avx512;
             }
@@ -846,12 +910,15 @@ mod tests {
         let mean = b.iter().sum::<f64>() / n as f64;
         let b: Vec<f64> = b.iter().map(|v| v - mean).collect();
         let mut results = Vec::new();
-        for threads in [1, 2, 3, 4] {
+        // The leader finishing alone after the timed steps (a busy host) gives the same bits.
+        for (threads, force_solo) in [(1, false), (2, false), (3, false), (4, false), (2, true), (3, true)] {
             let mut cg = StencilCg::<C>::new(&grid.pixels, grid.width, threads);
             assert_eq!(cg.parts.len(), threads);
+            cg.force_solo = force_solo;
             cg.update(&op);
             let mut x = vec![0.0; n];
             let steps = cg.solve(&b, &mut x, 1e-6, 5000).iterations;
+            assert!(steps > STEPS_BEFORE_SOLO);
             results.push((steps, x));
         }
         for r in &results[1..] {

@@ -334,11 +334,13 @@ struct SpinBarrier {
     threads: usize,
     arrived: AtomicUsize,
     generation: AtomicUsize,
+    /// Set when a thread of the team panics, so that the others stop waiting for it.
+    poisoned: AtomicBool,
 }
 
 impl SpinBarrier {
     fn new(threads: usize) -> Self {
-        SpinBarrier { threads, arrived: AtomicUsize::new(0), generation: AtomicUsize::new(0) }
+        SpinBarrier { threads, arrived: AtomicUsize::new(0), generation: AtomicUsize::new(0), poisoned: AtomicBool::new(false) }
     }
 
     fn wait(&self) {
@@ -353,6 +355,7 @@ impl SpinBarrier {
         }
         let mut spins = 0u32;
         while self.generation.load(Ordering::Acquire) == generation {
+            assert!(!self.poisoned.load(Ordering::Relaxed), "another thread of the CG team panicked");
             if spins < SPINS_BEFORE_YIELD {
                 spins += 1;
                 spin_loop();
@@ -369,6 +372,18 @@ struct Clock {
     solo: bool,
     /// The leader's start of the timed steps and its time spent waiting since.
     timing: Option<(Instant, Duration)>,
+}
+
+/// Poisons the barrier if its thread unwinds (a panic in one thread of the team must not
+/// leave the others waiting for it forever).
+struct PoisonOnUnwind<'a>(&'a SpinBarrier);
+
+impl Drop for PoisonOnUnwind<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.poisoned.store(true, Ordering::Relaxed);
+        }
+    }
 }
 
 /// What the team's threads share during one solve.
@@ -448,6 +463,7 @@ impl<C: Coef> Team<'_, C> {
     /// steps: if it spent more time waiting at the barriers than computing, it finishes the
     /// solve alone (the result is the same for any number of threads).
     fn work(&self, part: Range<usize>, leader: bool) -> usize {
+        let _poison = PoisonOnUnwind(&self.barrier);
         let mut part = part;
         let mut own = self.cells(&part);
         let mut base = own.start;

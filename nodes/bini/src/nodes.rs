@@ -202,7 +202,9 @@ pub struct BiniNode;
 impl Node for BiniNode {
     const KIND: &'static str = "bini";
     // 2: red-black solver (checkerboard pixel numbering, f32 multigrid with over-correction).
-    const VERSION: u32 = 2;
+    // 3: the Jacobi path runs on the row-span stencil (`stencil.rs`): same IRLS and CG counts
+    //    and MADE, dot products summed in another order, so the last bits differ.
+    const VERSION: u32 = 3;
     const DOC: &'static str = "Bilateral normal integration (BiNI, Cao et al. 2022): a depth map and 2.5D mesh from one \
         normal map, orthographic or perspective (log-depth, depth up to scale), optionally fused with a depth prior.";
     type Params = BiniParams;

@@ -51,14 +51,23 @@ fn assert_closed_manifold_oriented(topo: &common::Topology) {
     assert_eq!(topo.n_unreferenced_vertices, 0, "{topo:?}");
 }
 
-#[test]
-fn sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
-    let (p, n) = sphere_points(100_000, 7);
-    let settings = PoissonSettings { depth: 9, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
+
+
+/// Reconstructs `settings` from the points and checks the mesh is closed, manifold,
+/// consistently oriented, one component, with Euler characteristic `euler`.
+fn closed_surface(p: &[[f32; 3]], n: &[[f32; 3]], settings: &PoissonSettings, euler: i64) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    let (v, t, _) = reconstruct(p, n, None, settings, &|| false).unwrap();
     let topo = common::topology(v.len(), &t);
     assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 2));
+    assert_eq!((topo.n_components, topo.euler), (1, euler));
+    (v, t)
+}
+
+/// 100k exact samples of the unit sphere at depth 9 with B-splines of `degree`.
+fn sphere_at_depth_9(degree: u32, point_weight: f64) {
+    let (p, n) = sphere_points(100_000, 7);
+    let settings = PoissonSettings { depth: 9, degree, point_weight, ..PoissonSettings::default() };
+    let (v, t) = closed_surface(&p, &n, &settings, 2);
     // Acceptance (issue 5): volume within 0.1 % of 4π/3.
     let vol = common::volume(&v, &t);
     let exact = 4.0 / 3.0 * std::f64::consts::PI;
@@ -66,22 +75,61 @@ fn sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
     // Vertices on the unit sphere: PoissonRecon d9 reaches 6.7e-5 mean |r − 1| (sym-P2S abs);
     // allow 2× that for the mean radial error of the vertices.
     let mean_err = v.iter().map(|q| ((q[0] as f64).hypot(q[1] as f64).hypot(q[2] as f64) - 1.0).abs()).sum::<f64>() / v.len() as f64;
-    eprintln!("sphere: volume / exact − 1 = {:.2e}, mean radial error {mean_err:.3e}", vol / exact - 1.0);
+    eprintln!("degree {degree} sphere: volume / exact − 1 = {:.2e}, mean radial error {mean_err:.3e}", vol / exact - 1.0);
     assert!(mean_err < 1.4e-4, "mean radial error {mean_err}");
+}
+
+/// 100k exact samples of a torus (R 1, r 0.4) at depth 9 with B-splines of `degree`.
+fn torus_at_depth_9(degree: u32, point_weight: f64) {
+    let (p, n) = torus_points(100_000, 11);
+    let settings = PoissonSettings { depth: 9, degree, point_weight, ..PoissonSettings::default() };
+    let (v, t) = closed_surface(&p, &n, &settings, 0);
+    // Acceptance (issue 5): volume within 0.1 % of 2π² R r².
+    let vol = common::volume(&v, &t);
+    let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.4f64.powi(2);
+    eprintln!("degree {degree} torus: volume / exact − 1 = {:.2e}", vol / exact - 1.0);
+    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
+}
+
+/// point_weight 0: the Neumann system leaves χ's constant free; the surface must still be
+/// found. (In a tight cube the unscreened field also crosses the iso-value near the cube's
+/// faces, so the cube is made roomy here.)
+fn unscreened_finds_its_iso_surface(degree: u32) {
+    let (p, n) = sphere_points(20_000, 13);
+    let settings = PoissonSettings { depth: 7, degree, point_weight: 0.0, scale: 2.0, ..PoissonSettings::default() };
+    let (v, t) = closed_surface(&p, &n, &settings, 2);
+    let vol = common::volume(&v, &t);
+    assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
+}
+
+#[test]
+fn sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
+    sphere_at_depth_9(1, 2.0);
 }
 
 #[test]
 fn torus_at_depth_9_has_euler_characteristic_zero_and_the_analytic_volume() {
-    let (p, n) = torus_points(100_000, 11);
-    let settings = PoissonSettings { depth: 9, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
-    let topo = common::topology(v.len(), &t);
-    assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 0));
-    // Acceptance (issue 5): volume within 0.1 % of 2π² R r².
-    let vol = common::volume(&v, &t);
-    let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.4f64.powi(2);
-    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
+    torus_at_depth_9(1, 2.0);
+}
+
+#[test]
+fn unscreened_reconstruction_finds_its_iso_surface() {
+    unscreened_finds_its_iso_surface(1);
+}
+
+#[test]
+fn degree_2_sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
+    sphere_at_depth_9(2, 4.0);
+}
+
+#[test]
+fn degree_2_torus_at_depth_9_has_euler_characteristic_zero_and_the_analytic_volume() {
+    torus_at_depth_9(2, 4.0);
+}
+
+#[test]
+fn degree_2_unscreened_finds_its_iso_surface() {
+    unscreened_finds_its_iso_surface(2);
 }
 
 #[test]
@@ -147,50 +195,8 @@ fn poisson_node_runs_through_the_registry() {
     assert!(err.to_string().contains("normals"), "{err}");
 }
 
-#[test]
-fn unscreened_reconstruction_finds_its_iso_surface() {
-    // point_weight 0: the Neumann system leaves χ's constant free; the surface must still be
-    // found. (In a tight cube the unscreened field also crosses the iso-value near the cube's
-    // faces, so the cube is made roomy here.)
-    let (p, n) = sphere_points(20_000, 13);
-    let settings = PoissonSettings { depth: 7, point_weight: 0.0, scale: 2.0, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
-    let topo = common::topology(v.len(), &t);
-    assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 2));
-    let vol = common::volume(&v, &t);
-    assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
-}
 
-#[test]
-fn degree_2_sphere_at_depth_9_is_a_closed_sphere_with_the_analytic_volume() {
-    let (p, n) = sphere_points(100_000, 7);
-    let settings = PoissonSettings { depth: 9, degree: 2, point_weight: 4.0, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
-    let topo = common::topology(v.len(), &t);
-    assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 2));
-    let vol = common::volume(&v, &t);
-    let exact = 4.0 / 3.0 * std::f64::consts::PI;
-    let mean_err = v.iter().map(|q| ((q[0] as f64).hypot(q[1] as f64).hypot(q[2] as f64) - 1.0).abs()).sum::<f64>() / v.len() as f64;
-    eprintln!("degree 2 sphere: volume / exact − 1 = {:.2e}, mean radial error {mean_err:.3e}", vol / exact - 1.0);
-    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
-    assert!(mean_err < 1.4e-4, "mean radial error {mean_err}");
-}
 
-#[test]
-fn degree_2_torus_at_depth_9_has_euler_characteristic_zero_and_the_analytic_volume() {
-    let (p, n) = torus_points(100_000, 11);
-    let settings = PoissonSettings { depth: 9, degree: 2, point_weight: 4.0, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
-    let topo = common::topology(v.len(), &t);
-    assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 0));
-    let vol = common::volume(&v, &t);
-    let exact = 2.0 * std::f64::consts::PI.powi(2) * 1.0 * 0.4f64.powi(2);
-    eprintln!("degree 2 torus: volume / exact − 1 = {:.2e}", vol / exact - 1.0);
-    assert!((vol / exact - 1.0).abs() < 1e-3, "volume {vol} vs {exact}");
-}
 
 #[test]
 fn degree_2_runs_through_the_node_and_bad_degrees_are_refused() {
@@ -217,17 +223,6 @@ fn degree_2_runs_through_the_node_and_bad_degrees_are_refused() {
     assert!(matches!(reconstruct(&p, &n, None, &s, &|| false), Err(PoissonError::Depth { depth: 1 })));
 }
 
-#[test]
-fn degree_2_unscreened_finds_its_iso_surface() {
-    let (p, n) = sphere_points(20_000, 13);
-    let settings = PoissonSettings { depth: 7, degree: 2, point_weight: 0.0, scale: 2.0, ..PoissonSettings::default() };
-    let (v, t, _) = reconstruct(&p, &n, None, &settings, &|| false).unwrap();
-    let topo = common::topology(v.len(), &t);
-    assert_closed_manifold_oriented(&topo);
-    assert_eq!((topo.n_components, topo.euler), (1, 2));
-    let vol = common::volume(&v, &t);
-    assert!((vol / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.02, "volume {vol}");
-}
 
 #[test]
 fn degree_2_at_shallow_depths_gives_closed_spheres() {

@@ -8,10 +8,11 @@
 //! neighbours are at a fixed offset for the whole row, so the matrix-vector product is five
 //! streams of unit-stride loads: no index arrays, no gathers, and it vectorises.
 //!
-//! Per cell the operator keeps its up, down and right edge weights, the diagonal and the
-//! reference's Jacobi inverse `1/max(diag, 1e-5)`, struct-of-arrays, in f32 (the vectors
-//! are f64 and so is all arithmetic: the f32 weights are what halves the bytes the passes
-//! stream). The left weight is the right weight of the cell before (the assembly makes both
+//! Per cell the operator keeps its up, down and right edge weights, the reference's Jacobi
+//! inverse `1/max(diag, 1e-5)` and, only where BiNI has a depth prior, the diagonal shift,
+//! struct-of-arrays, in f64 or (optionally) f32 (the vectors are f64 and so is all
+//! arithmetic). The diagonal itself is summed from the edge weights in the stencil, in the
+//! assembly's order. The left weight is the right weight of the cell before (the assembly makes both
 //! ends of an edge add the same two terms, so it is the same number bit for bit). Where a
 //! neighbour is missing its weight is 0, and the load at the fixed offset reads some other
 //! cell of the padded array (a finite value times 0); guards of `width + 9` zero cells before
@@ -90,13 +91,18 @@ impl Coef for f32 {
     }
 }
 
-/// The operator's coefficients per cell.
+/// The operator's coefficients per cell. The diagonal is not stored: the stencil adds it up
+/// from the four edge weights it loads anyway (and the shift), in the assembly's order, so it
+/// is the same number bit for bit and the product streams one array fewer.
 #[derive(Debug, Clone)]
 struct Coefficients<C> {
     up: Vec<C>,
     down: Vec<C>,
     right: Vec<C>,
-    diag: Vec<C>,
+    /// The diagonal shift (depth prior) per cell, the partner weight folded in.
+    shift: Vec<C>,
+    /// Whether any shift is non-zero; without one (BiNI without a prior) no pass streams it.
+    has_shift: bool,
     jacobi_inv: Vec<C>,
 }
 
@@ -174,7 +180,8 @@ impl<C: Coef> StencilCg<C> {
             up: coef_zeros(),
             down: coef_zeros(),
             right: coef_zeros(),
-            diag: coef_zeros(),
+            shift: coef_zeros(),
+            has_shift: false,
             jacobi_inv: coef_zeros(),
         };
         let parts = split_rows(&rows, threads);
@@ -189,28 +196,32 @@ impl<C: Coef> StencilCg<C> {
     /// Copies the assembled operator (one layer, grid numbering; partner weights count only in
     /// the diagonal) into the cells.
     pub fn update(&mut self, op: &Laplacian) {
+        // The diagonal the stencil forms is `(((shift + up) + down) + left) + right`, the
+        // assembly's order; a partner weight (none in one-layer BiNI) is folded into the shift.
+        let has_shift = op.shift.par_iter().zip(&op.weight).any(|(&s, a)| s != 0.0 || a[SLOT_PARTNER] != 0.0);
         let c = &mut self.coef;
+        c.has_shift = has_shift;
         (
             c.up.par_chunks_mut(PAR_CHUNK),
             c.down.par_chunks_mut(PAR_CHUNK),
             c.right.par_chunks_mut(PAR_CHUNK),
-            c.diag.par_chunks_mut(PAR_CHUNK),
+            c.shift.par_chunks_mut(PAR_CHUNK),
             c.jacobi_inv.par_chunks_mut(PAR_CHUNK),
             self.pixel_of_cell.par_chunks(PAR_CHUNK),
         )
             .into_par_iter()
-            .for_each(|(up, down, right, diag, inv, pixel)| {
+            .for_each(|(up, down, right, shift, inv, pixel)| {
                 for k in 0..pixel.len() {
                     let i = pixel[k];
                     if i == NO_PIXEL {
                         continue;
                     }
-                    let (a, shift) = (&op.weight[i as usize], op.shift[i as usize]);
-                    let d = shift + a[SLOT_UP] + a[SLOT_DOWN] + a[SLOT_LEFT] + a[SLOT_RIGHT] + a[SLOT_PARTNER];
+                    let (a, shift_i) = (&op.weight[i as usize], op.shift[i as usize] + op.weight[i as usize][SLOT_PARTNER]);
+                    let d = shift_i + a[SLOT_UP] + a[SLOT_DOWN] + a[SLOT_LEFT] + a[SLOT_RIGHT];
                     up[k] = C::round(a[SLOT_UP]);
                     down[k] = C::round(a[SLOT_DOWN]);
                     right[k] = C::round(a[SLOT_RIGHT]);
-                    diag[k] = C::round(d);
+                    shift[k] = C::round(shift_i);
                     inv[k] = C::round(1.0 / d.max(1e-5));
                 }
             });
@@ -657,26 +668,50 @@ fn stencil_row<C: Coef>(row: &Row, v: &[f64], c: &Coefficients<C>, out: &mut [f6
     let (s, n) = (row.start, row.len);
     let shifted = |offset: isize| &v[(s as isize + offset) as usize..][..n];
     let (vc, vl, vr, vu, vd) = (&v[s..s + n], shifted(-1), shifted(1), shifted(row.up), shifted(row.down));
-    let (wu, wd, wr, wl, dg) =
-        (&c.up[s..s + n], &c.down[s..s + n], &c.right[s..s + n], &c.right[s - 1..s - 1 + n], &c.diag[s..s + n]);
+    let (wu, wd, wr, wl) = (&c.up[s..s + n], &c.down[s..s + n], &c.right[s..s + n], &c.right[s - 1..s - 1 + n]);
     let out = &mut out[..n];
     let f = into_f64::<C>;
-    let node =
-        |k: usize| f(dg[k]) * vc[k] - ((f(wu[k]) * vu[k] + f(wd[k]) * vd[k]) + (f(wl[k]) * vl[k] + f(wr[k]) * vr[k]));
+    // Without a shift the diagonal is `((up + down) + left) + right`: `0 + up` is `up`.
+    let diag = |sh: Option<&[C]>, k: usize| {
+        let base = match sh {
+            Some(sh) => f(sh[k]) + f(wu[k]),
+            None => f(wu[k]),
+        };
+        ((base + f(wd[k])) + f(wl[k])) + f(wr[k])
+    };
+    let node = |sh: Option<&[C]>, k: usize| {
+        diag(sh, k) * vc[k] - ((f(wu[k]) * vu[k] + f(wd[k]) * vd[k]) + (f(wl[k]) * vl[k] + f(wr[k]) * vr[k]))
+    };
     let mut acc = [0.0; LANES];
-    for_blocks!(n, |o| {
-        let (vc_, vl_, vr_, vu_, vd_) = (block(vc, o), block(vl, o), block(vr, o), block(vu, o), block(vd, o));
-        let (wu_, wd_, wr_, wl_, dg_) = (block(wu, o), block(wd, o), block(wr, o), block(wl, o), block(dg, o));
-        let y = block_mut(out, o);
-        for l in 0..LANES {
-            let v = f(dg_[l]) * vc_[l]
-                - ((f(wu_[l]) * vu_[l] + f(wd_[l]) * vd_[l]) + (f(wl_[l]) * vl_[l] + f(wr_[l]) * vr_[l]));
-            y[l] = v;
-            acc[l] += vc_[l] * v;
-        }
-    });
+    let shift = c.has_shift.then(|| &c.shift[s..s + n]);
+    // One loop per case, so that neither tests for the shift per cell.
+    macro_rules! blocks {
+        ($sh:expr) => {
+            for_blocks!(n, |o| {
+                let (vc_, vl_, vr_, vu_, vd_) = (block(vc, o), block(vl, o), block(vr, o), block(vu, o), block(vd, o));
+                let (wu_, wd_, wr_, wl_) = (block(wu, o), block(wd, o), block(wr, o), block(wl, o));
+                let sh_ = $sh.map(|sh: &[C]| block(sh, o));
+                let y = block_mut(out, o);
+                for l in 0..LANES {
+                    let base = match sh_ {
+                        Some(sh_) => f(sh_[l]) + f(wu_[l]),
+                        None => f(wu_[l]),
+                    };
+                    let d = ((base + f(wd_[l])) + f(wl_[l])) + f(wr_[l]);
+                    let v = d * vc_[l]
+                        - ((f(wu_[l]) * vu_[l] + f(wd_[l]) * vd_[l]) + (f(wl_[l]) * vl_[l] + f(wr_[l]) * vr_[l]));
+                    y[l] = v;
+                    acc[l] += vc_[l] * v;
+                }
+            })
+        };
+    }
+    match shift {
+        Some(sh) => blocks!(Some(sh)),
+        None => blocks!(None::<&[C]>),
+    }
     for k in n - n % LANES..n {
-        let v = node(k);
+        let v = node(shift, k);
         out[k] = v;
         acc[k % LANES] += vc[k] * v;
     }
@@ -761,8 +796,9 @@ mod tests {
 
     /// A BiNI-like operator on an irregular mask (holes, rows split into several runs, empty
     /// rows between parts): random symmetric edge weights, a shift on some pixels, one
-    /// isolated pixel.
-    fn test_problem(width: u32, height: u32) -> (PixelGrid, Laplacian) {
+    /// isolated pixel. Without `with_shift` no pixel has a shift (BiNI without a prior: the
+    /// stencil streams no shift array).
+    fn test_problem(width: u32, height: u32, with_shift: bool) -> (PixelGrid, Laplacian) {
         let inside = |r: u32, c: u32| {
             let (dr, dc) = (r as f64 - height as f64 / 2.0, c as f64 - width as f64 / 2.0);
             let disc = dr * dr + dc * dc < (height as f64 / 2.2).powi(2);
@@ -786,7 +822,7 @@ mod tests {
                 op.nbr[i][s] = if j == NO_PIXEL { i as u32 } else { j };
             }
             op.nbr[i][SLOT_PARTNER] = i as u32;
-            if i % 13 == 0 {
+            if with_shift && i % 13 == 0 {
                 op.shift[i] = 1e-3;
             }
         }
@@ -815,15 +851,18 @@ mod tests {
 
     #[test]
     fn the_stencil_equals_the_assembled_operator() {
-        check_operator::<f64>();
-        check_operator::<f32>();
+        for with_shift in [true, false] {
+            check_operator::<f64>(with_shift);
+            check_operator::<f32>(with_shift);
+        }
     }
 
-    fn check_operator<C: Coef>() {
-        let (grid, op) = test_problem(57, 41);
+    fn check_operator<C: Coef>(with_shift: bool) {
+        let (grid, op) = test_problem(57, 41, with_shift);
         let n = grid.n_pixels();
         let mut cg = StencilCg::<C>::new(&grid.pixels, grid.width, 1);
         cg.update(&op);
+        assert_eq!(cg.coef.has_shift, with_shift);
         let v: Vec<f64> = (0..n).map(|i| ((i * 31 % 97) as f64 - 48.0) / 10.0).collect();
         let mut expected = vec![0.0; n];
         op.apply(&v, &mut expected);
@@ -842,6 +881,16 @@ mod tests {
             let d = op.shift[i] + op.weight[i].iter().sum::<f64>();
             let terms = d * v[i].abs() + (0..N_SLOTS).map(|s| op.weight[i][s] * v[op.nbr[i][s] as usize].abs()).sum::<f64>();
             assert!((got - expected[i]).abs() <= tol * terms.max(1e-300), "pixel {i}: {got} vs {}", expected[i]);
+            if exact::<C>() {
+                // Bit for bit the red-black operator's row: the assembled diagonal (shift, then
+                // up, down, left, right and partner weights) and its grouping of the products.
+                let (a, at) = (&op.weight[i], |s: usize| v[op.nbr[i][s] as usize]);
+                let d = op.shift[i] + a[SLOT_UP] + a[SLOT_DOWN] + a[SLOT_LEFT] + a[SLOT_RIGHT] + a[SLOT_PARTNER];
+                let row = d * v[i] - ((a[SLOT_UP] * at(SLOT_UP) + a[SLOT_DOWN] * at(SLOT_DOWN)) + (a[SLOT_LEFT] * at(SLOT_LEFT) + a[SLOT_RIGHT] * at(SLOT_RIGHT)));
+                // (Zeros compare as values: a missing neighbour's 0 × another cell's value may
+                // carry the other sign.)
+                assert!(got == row && (got == 0.0 || got.to_bits() == row.to_bits()), "pixel {i}: {got} vs {row}");
+            }
         }
         // Padding cells have a zero row.
         let mut is_pixel = vec![false; cells.len()];
@@ -868,12 +917,14 @@ mod tests {
     /// both solutions meet the tolerance on the f64 operator.
     #[test]
     fn the_stencil_cg_agrees_with_the_red_black_jacobi_cg() {
-        check_against_red_black::<f64>();
-        check_against_red_black::<f32>();
+        for with_shift in [true, false] {
+            check_against_red_black::<f64>(with_shift);
+            check_against_red_black::<f32>(with_shift);
+        }
     }
 
-    fn check_against_red_black<C: Coef>() {
-        let (grid, op) = test_problem(83, 71);
+    fn check_against_red_black<C: Coef>(with_shift: bool) {
+        let (grid, op) = test_problem(83, 71, with_shift);
         let n = grid.n_pixels();
         let x_true: Vec<f64> = (0..n).map(|i| ((i * 13 % 41) as f64).sin()).collect();
         let mut b = vec![0.0; n];
@@ -920,7 +971,7 @@ mod tests {
     }
 
     fn check_thread_count<C: Coef>() {
-        let (grid, op) = test_problem(120, 90);
+        let (grid, op) = test_problem(120, 90, true);
         let n = grid.n_pixels();
         let b: Vec<f64> = (0..n).map(|i| ((i * 17 % 23) as f64 - 11.0) * 0.1).collect();
         let mean = b.iter().sum::<f64>() / n as f64;

@@ -20,12 +20,12 @@
 //! [`LANES`] cells; padding cells have a zero row, so their residual, search direction and
 //! solution stay 0.
 //!
-//! Each CG step is three passes: `q = Ap` with `p·q`; `r −= αq` with `r·r` and `r·D⁻¹r`;
-//! `x += αp` with `p = D⁻¹r + βp` (moving `x` in the pass that reads `p` anyway saves a
-//! stream; after the last step `x` moves alone). Per node this is the arithmetic of
-//! [`crate::solver::CgSolver`]'s Jacobi path, with the stopping test `‖r‖ ≤ tol·‖b‖` after
-//! each step; only the operator's rounding to f32 and the order of the dot products' sums
-//! differ. The passes run on a team of threads that lives for one CG solve and meets at a
+//! Each CG step is two passes: `x += αp`, `p = D⁻¹r + βp` and, one row behind, `q = Ap` with
+//! `p·q`; then `r −= αq` with `r·r` and `r·D⁻¹r` (after the last step `x` moves alone). Per
+//! node this is the arithmetic of [`crate::solver::CgSolver`]'s Jacobi path, with the
+//! stopping test `‖r‖ ≤ tol·‖b‖` after each step; only the order of the dot products' sums
+//! differs (and, optionally, the operator's rounding to f32). The passes run on a team of
+//! threads that lives for one CG solve and meets at a
 //! spinning barrier after each pass (a rayon fork-join per pass costs more than the second
 //! core saves at these sizes). Dot products are summed per row in fixed lanes and the row sums
 //! in row order, so the result does not depend on the number of threads. The kernels are
@@ -116,15 +116,18 @@ pub(crate) struct StencilCg<C> {
     coef: Coefficients<C>,
     x: Vec<f64>,
     r: Vec<f64>,
-    p: Vec<f64>,
+    /// The search direction, one copy per thread of the team: each thread keeps it on its own
+    /// rows and on the rows just above and below them (see [`Team::work`]).
+    p: Vec<Vec<f64>>,
     q: Vec<f64>,
     b: Vec<f64>,
     /// Row ranges of the team's threads, balanced by cells.
     parts: Vec<Range<usize>>,
     isa: Isa,
-    /// Tests: the leader always goes on alone after the timed steps.
+    /// Tests: the leader always (`Some(true)`) or never (`Some(false)`) goes on alone after
+    /// the timed steps; `None` decides by the timing.
     #[cfg(test)]
-    force_solo: bool,
+    force_solo: Option<bool>,
 }
 
 impl<C: Coef> StencilCg<C> {
@@ -185,11 +188,12 @@ impl<C: Coef> StencilCg<C> {
             jacobi_inv: coef_zeros(),
         };
         let parts = split_rows(&rows, threads);
-        StencilCg { rows, cell_of_pixel, pixel_of_cell, coef, x: zeros(), r: zeros(), p: zeros(), q: zeros(), b: zeros(),
+        let p = parts.iter().map(|_| zeros()).collect();
+        StencilCg { rows, cell_of_pixel, pixel_of_cell, coef, x: zeros(), r: zeros(), p, q: zeros(), b: zeros(),
             parts,
             isa: Isa::detect(),
             #[cfg(test)]
-            force_solo: false,
+            force_solo: None,
         }
     }
 
@@ -252,17 +256,21 @@ impl<C: Coef> StencilCg<C> {
     }
 
     fn run(&mut self, rel_tol: f64, max_iter: usize) -> usize {
+        // Cells outside a thread's rows are read only with weight 0, but must be finite.
+        self.p.par_iter_mut().for_each(|p| p.fill(0.0));
         let team = Team {
             rows: &self.rows,
+            parts: &self.parts,
             coef: &self.coef,
             b: &self.b,
             x: SharedVec::new(&mut self.x),
             r: SharedVec::new(&mut self.r),
-            p: SharedVec::new(&mut self.p),
+            p: self.p.iter_mut().map(|p| SharedVec::new(p)).collect(),
             q: SharedVec::new(&mut self.q),
             partials: [0, 1].map(|_| (0..self.rows.len()).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect()),
             barrier: SpinBarrier::new(self.parts.len()),
             go_solo: AtomicBool::new(false),
+            departed: AtomicUsize::new(0),
             #[cfg(test)]
             force_solo: self.force_solo,
             isa: self.isa,
@@ -271,15 +279,15 @@ impl<C: Coef> StencilCg<C> {
         };
         let parts = &self.parts;
         if parts.len() == 1 {
-            return team.work(parts[0].clone(), true);
+            return team.work(0, parts[0].clone());
         }
         std::thread::scope(|s| {
             let team = &team;
-            for part in &parts[1..] {
+            for (index, part) in parts.iter().enumerate().skip(1) {
                 let part = part.clone();
-                s.spawn(move || team.work(part, false));
+                s.spawn(move || team.work(index, part));
             }
-            team.work(parts[0].clone(), true)
+            team.work(0, parts[0].clone())
         })
     }
 }
@@ -332,6 +340,13 @@ impl SharedVec {
     }
 
     /// # Safety
+    /// No other thread may read or write any element while the slice lives.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn all_mut(&self) -> &mut [f64] {
+        unsafe { std::slice::from_raw_parts_mut(self.ptr, self.len) }
+    }
+
+    /// # Safety
     /// No other thread may read or write `range` while the slice lives.
     #[allow(clippy::mut_from_ref)]
     unsafe fn part_mut(&self, range: Range<usize>) -> &mut [f64] {
@@ -377,6 +392,22 @@ impl SpinBarrier {
     }
 }
 
+impl SpinBarrier {
+    /// Waits until the other `threads − 1` threads have counted themselves in `departed`.
+    fn wait_for_departures(&self, departed: &AtomicUsize) {
+        let mut spins = 0u32;
+        while departed.load(Ordering::Acquire) + 1 < self.threads {
+            assert!(!self.poisoned.load(Ordering::Relaxed), "another thread of the CG team panicked");
+            if spins < SPINS_BEFORE_YIELD {
+                spins += 1;
+                spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+}
+
 /// A thread's view of the team's synchronisation.
 struct Clock {
     /// No more barriers: one thread (or the leader alone) does all rows.
@@ -400,21 +431,28 @@ impl Drop for PoisonOnUnwind<'_> {
 /// What the team's threads share during one solve.
 struct Team<'a, C> {
     rows: &'a [Row],
+    /// Row ranges of the threads.
+    parts: &'a [Range<usize>],
     coef: &'a Coefficients<C>,
     b: &'a [f64],
     x: SharedVec,
     r: SharedVec,
-    p: SharedVec,
+    /// Thread `t`'s copy of the search direction (only thread `t` touches it, but for the
+    /// leader's take-over, see [`Team::work`]).
+    p: Vec<SharedVec>,
     q: SharedVec,
     /// Two partial sums per row, as f64 bits, in two sets used by turns: a set is written
     /// again only after the next reduction's barrier, which every thread reaches after it has
-    /// read the set, so one barrier per reduction suffices.
+    /// read the set, so one barrier per reduction suffices. (A leader that goes on alone
+    /// passes no more barriers, so it first waits for the others to leave: see `departed`.)
     partials: [Vec<[AtomicU64; 2]>; 2],
     barrier: SpinBarrier,
     /// Set by the leader when it finishes the solve alone (see [`Team::work`]).
     go_solo: AtomicBool,
+    /// The other threads that have left the solve after the leader went on alone.
+    departed: AtomicUsize,
     #[cfg(test)]
-    force_solo: bool,
+    force_solo: Option<bool>,
     isa: Isa,
     rel_tol: f64,
     max_iter: usize,
@@ -443,11 +481,13 @@ impl<C: Coef> Team<'_, C> {
         sums
     }
 
-    fn forced_solo(&self) -> bool {
+    /// Whether the leader goes on alone, having waited `waited` of the `elapsed` time.
+    fn go_on_alone(&self, waited: Duration, elapsed: Duration) -> bool {
         #[cfg(test)]
-        return self.force_solo;
-        #[cfg(not(test))]
-        false
+        if let Some(forced) = self.force_solo {
+            return forced;
+        }
+        waited > elapsed - waited
     }
 
     /// Waits for the team, unless the leader goes on alone; the leader times its waits.
@@ -465,48 +505,87 @@ impl<C: Coef> Team<'_, C> {
         }
     }
 
-    /// One thread's share of the CG solve over rows `part` (thread 0, the leader, has the
+    /// Thread `index`'s share of the CG solve over rows `part` (thread 0, the leader, has the
     /// first part). Every thread computes the same scalars from the same sums, so all take
     /// the same branches.
     ///
+    /// A CG step is two passes. The first moves `x` along the old direction, forms the new
+    /// direction `p = D⁻¹r + βp` and, one row behind, `q = Ap` with `p·q`: the product of a
+    /// row needs the new direction of the rows above and below it, so each thread forms the
+    /// direction on its own rows and, in its own copy of `p`, also on the row just above and
+    /// the row just below them (from `r`, which no thread writes in this pass, and from its
+    /// copy of the old direction there, formed the same way a step earlier: the same bits as
+    /// the owner's). The second pass is `r −= αq` with `r·r` and `r·D⁻¹r`. Per node this is
+    /// the arithmetic of three passes (`q = Ap`; `r −= αq`; `x += αp`, `p = D⁻¹r + βp`), in
+    /// the same order, with one barrier and one stream of `p` fewer per step.
+    ///
     /// On a busy host a thread of the team can lose its core for a scheduler tick, and every
     /// barrier then waits for it. The leader therefore times the first [`STEPS_BEFORE_SOLO`]
-    /// steps: if it spent more time waiting at the barriers than computing, it finishes the
-    /// solve alone (the result is the same for any number of threads).
-    fn work(&self, part: Range<usize>, leader: bool) -> usize {
+    /// steps: if it spent more time waiting at the barriers than computing, it copies the
+    /// other threads' directions into its own and finishes the solve alone (the result is the
+    /// same for any number of threads).
+    fn work(&self, index: usize, part: Range<usize>) -> usize {
         let _poison = PoisonOnUnwind(&self.barrier);
+        let leader = index == 0;
+        let n_rows = self.rows.len();
         let mut part = part;
         let mut own = self.cells(&part);
-        let mut base = own.start;
         let coef = self.coef;
         let mut set = 0;
         let mut clock = Clock { solo: self.barrier.threads == 1, timing: None };
-        // r = b − A x, z = D⁻¹r, p = z; sums ‖b‖², r·z.
+        // r = b − A x; sums ‖b‖², r·D⁻¹r.
         {
-            // SAFETY: this pass writes only r and p at the own cells and reads x, which no
-            // thread writes in it.
-            let (x, r, p) = unsafe { (self.x.all(), self.r.part_mut(own.clone()), self.p.part_mut(own.clone())) };
+            // SAFETY: this pass writes only r at the own cells and reads x, which no thread
+            // writes in it.
+            let (x, r) = unsafe { (self.x.all(), self.r.part_mut(own.clone())) };
             for k in part.clone() {
                 let row = &self.rows[k];
                 let cells = row.cells();
-                let local = cells.start - base..cells.end - base;
-                let r = &mut r[local.clone()];
+                let r = &mut r[cells.start - own.start..cells.end - own.start];
                 stencil_row(self.isa, row, x, coef, r);
-                let sums = initial_residual(self.isa, &self.b[cells.clone()], &coef.jacobi_inv[cells], r, &mut p[local]);
+                let sums = initial_residual(self.isa, &self.b[cells.clone()], &coef.jacobi_inv[cells], r);
                 self.store(set, k, sums);
             }
         }
         let (b_norm_sq, mut rz) = self.reduce(&mut set, &mut clock);
         let tol_sq = self.rel_tol * self.rel_tol * b_norm_sq;
         let mut iterations = 0;
+        // The step along the current direction and the weight of the old direction in the
+        // next one; x moves by the former in the next step's first pass (or alone at the end).
+        let (mut alpha, mut beta) = (0.0, 0.0);
         if leader && !clock.solo {
             clock.timing = Some((Instant::now(), Duration::ZERO));
         }
-        while iterations < self.max_iter {
+        loop {
+            if iterations == self.max_iter {
+                // SAFETY: writes x at the own cells; p is this thread's.
+                let (x, p) = unsafe { (self.x.part_mut(own.clone()), self.p[index].all()) };
+                if iterations > 0 {
+                    move_x::<C>(self.isa, alpha, &p[own.clone()], x);
+                }
+                break;
+            }
+            let first = iterations == 0;
             {
-                // SAFETY: writes q at the own cells, reads p, which no thread writes here.
-                let (p, q) = unsafe { (self.p.all(), self.q.part_mut(own.clone())) };
+                // SAFETY: writes x and q at the own cells and this thread's p; reads r, which
+                // no thread writes in this pass.
+                let (x, q, r, p) =
+                    unsafe { (self.x.part_mut(own.clone()), self.q.part_mut(own.clone()), self.r.all(), self.p[index].all_mut()) };
+                let base = own.start;
+                let mut new_direction_of = |k: usize, p: &mut [f64]| {
+                    let cells = self.rows[k].cells();
+                    let x = part.contains(&k).then(|| &mut x[cells.start - base..cells.end - base]);
+                    let (r, inv, p) = (&r[cells.clone()], &coef.jacobi_inv[cells.clone()], &mut p[cells]);
+                    new_direction(self.isa, first, alpha, beta, r, inv, x, p);
+                };
+                if part.start > 0 {
+                    new_direction_of(part.start - 1, p);
+                }
+                new_direction_of(part.start, p);
                 for k in part.clone() {
+                    if k + 1 < n_rows {
+                        new_direction_of(k + 1, p);
+                    }
                     let row = &self.rows[k];
                     let cells = row.cells();
                     let pq = stencil_row(self.isa, row, p, coef, &mut q[cells.start - base..cells.end - base]);
@@ -517,45 +596,52 @@ impl<C: Coef> Team<'_, C> {
             if !(pq > 0.0) {
                 break;
             }
-            let alpha = rz / pq;
+            alpha = rz / pq;
             {
-                // SAFETY: writes r at the own cells; reads q, written by nobody here.
+                // SAFETY: writes r at the own cells; reads q at the own cells, which this
+                // thread wrote.
                 let (r, q) = unsafe { (self.r.part_mut(own.clone()), self.q.all()) };
                 for k in part.clone() {
                     let cells = self.rows[k].cells();
-                    let local = cells.start - base..cells.end - base;
+                    let local = cells.start - own.start..cells.end - own.start;
                     let sums = advance(self.isa, alpha, &mut r[local], &q[cells.clone()], &coef.jacobi_inv[cells]);
                     self.store(set, k, sums);
                 }
             }
-            let (r_norm_sq, rz_new) = self.reduce(&mut set, &mut clock);
-            iterations += 1;
-            // x moves along p in the pass that replaces p (or alone at the end).
-            // SAFETY: writes x and p at the own cells; reads r, written by nobody here.
-            let (x, p, r) = unsafe { (self.x.part_mut(own.clone()), self.p.part_mut(own.clone()), self.r.all()) };
-            if r_norm_sq <= tol_sq {
-                move_x::<C>(self.isa, alpha, p, x);
-                break;
-            }
-            let beta = rz_new / rz;
-            rz = rz_new;
-            new_direction(self.isa, alpha, beta, &r[own.clone()], &coef.jacobi_inv[own.clone()], x, p);
-            if iterations == STEPS_BEFORE_SOLO
+            // Decided before the barrier of this reduction, read by all after it.
+            if iterations + 1 == STEPS_BEFORE_SOLO
                 && let Some((start, waited)) = clock.timing.take()
-                && (waited > start.elapsed() - waited || self.forced_solo())
+                && self.go_on_alone(waited, start.elapsed())
             {
                 self.go_solo.store(true, Ordering::Relaxed);
             }
-            self.wait(&mut clock);
+            let (r_norm_sq, rz_new) = self.reduce(&mut set, &mut clock);
+            iterations += 1;
+            if r_norm_sq <= tol_sq {
+                // SAFETY: writes x at the own cells; p is this thread's.
+                let (x, p) = unsafe { (self.x.part_mut(own.clone()), self.p[index].all()) };
+                move_x::<C>(self.isa, alpha, &p[own.clone()], x);
+                break;
+            }
+            beta = rz_new / rz;
+            rz = rz_new;
             if !clock.solo && iterations == STEPS_BEFORE_SOLO && self.go_solo.load(Ordering::Relaxed) {
-                // Published before the barrier the team just passed.
                 if !leader {
+                    // Done reading the team's sums (the leader writes them again from now on).
+                    self.departed.fetch_add(1, Ordering::Release);
                     return iterations;
                 }
+                self.barrier.wait_for_departures(&self.departed);
+                // SAFETY: the other threads wrote their directions before the barrier just
+                // passed and touch nothing after it.
+                let mine = unsafe { self.p[0].all_mut() };
+                for (t, theirs) in self.p.iter().enumerate().skip(1) {
+                    let (theirs, cells) = (unsafe { theirs.all() }, self.cells(&self.parts[t]));
+                    mine[cells.clone()].copy_from_slice(&theirs[cells]);
+                }
                 clock.solo = true;
-                part = 0..self.rows.len();
+                part = 0..n_rows;
                 own = self.cells(&part);
-                base = own.start;
             }
         }
         iterations
@@ -720,17 +806,16 @@ fn stencil_row<C: Coef>(row: &Row, v: &[f64], c: &Coefficients<C>, out: &mut [f6
 }
 
 multiversion! {
-/// `r = b − r` (r holding `A x`), `p = D⁻¹r`; returns `(b·b, r·D⁻¹r)`.
-fn initial_residual<C: Coef>(b: &[f64], inv: &[C], r: &mut [f64], p: &mut [f64]) -> (f64, f64) {
+/// `r = b − r` (r holding `A x`); returns `(b·b, r·D⁻¹r)`.
+fn initial_residual<C: Coef>(b: &[f64], inv: &[C], r: &mut [f64]) -> (f64, f64) {
     let n = r.len();
-    let (b, inv, p) = (&b[..n], &inv[..n], &mut p[..n]);
+    let (b, inv) = (&b[..n], &inv[..n]);
     let mut bb = [0.0; LANES];
     let mut rz = [0.0; LANES];
     for k in 0..n {
         let v = b[k] - r[k];
         r[k] = v;
         let z = v * into_f64(inv[k]);
-        p[k] = z;
         bb[k % LANES] += b[k] * b[k];
         rz[k % LANES] += v * z;
     }
@@ -777,13 +862,25 @@ fn move_x<C: Coef>(alpha: f64, p: &[f64], x: &mut [f64]) -> () {
 }
 
 multiversion! {
-/// `x += αp`, then `p = D⁻¹r + βp`.
-fn new_direction<C: Coef>(alpha: f64, beta: f64, r: &[f64], inv: &[C], x: &mut [f64], p: &mut [f64]) -> () {
+/// The first step's direction `p = D⁻¹r`, or else `x += αp` (where `x` is given) and then
+/// `p = D⁻¹r + βp`.
+fn new_direction<C: Coef>(first: bool, alpha: f64, beta: f64, r: &[f64], inv: &[C], x: Option<&mut [f64]>, p: &mut [f64]) -> () {
     let n = p.len();
-    let (r, inv, x) = (&r[..n], &inv[..n], &mut x[..n]);
-    for k in 0..n {
-        x[k] += alpha * p[k];
-        p[k] = r[k] * into_f64(inv[k]) + beta * p[k];
+    let (r, inv) = (&r[..n], &inv[..n]);
+    if first {
+        for k in 0..n {
+            p[k] = r[k] * into_f64(inv[k]);
+        }
+    } else if let Some(x) = x {
+        let x = &mut x[..n];
+        for k in 0..n {
+            x[k] += alpha * p[k];
+            p[k] = r[k] * into_f64(inv[k]) + beta * p[k];
+        }
+    } else {
+        for k in 0..n {
+            p[k] = r[k] * into_f64(inv[k]) + beta * p[k];
+        }
     }
 }
 }
@@ -934,8 +1031,9 @@ mod tests {
             let mut reference = CgSolver::new(&op, &coords(&grid), Preconditioner::Jacobi);
             let mut x_ref = x0.clone();
             let steps_ref = reference.solve(&b, &mut x_ref, tol, max_iter).iterations;
-            for threads in [1, 2, 3] {
+            for (threads, force_solo) in [(1, None), (2, Some(false)), (3, Some(false)), (2, Some(true)), (3, Some(true))] {
                 let mut cg = StencilCg::<C>::new(&grid.pixels, grid.width, threads);
+                cg.force_solo = force_solo;
                 cg.update(&op);
                 let mut x = x0.clone();
                 let steps = cg.solve(&b, &mut x, tol, max_iter).iterations;
@@ -943,7 +1041,7 @@ mod tests {
                 let diff = x.iter().zip(&x_ref).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
                 let (res, res_ref) = (relative_residual(&op, &b, &x), relative_residual(&op, &b, &x_ref));
                 let what = format!(
-                    "{} coefficients, tol {tol:e}, {threads} threads: steps {steps} vs {steps_ref}, max |Δx| {diff:e} of {scale:e}, \
+                    "{} coefficients, tol {tol:e}, {threads} threads (alone after {STEPS_BEFORE_SOLO} steps: {force_solo:?}): steps {steps} vs {steps_ref}, max |Δx| {diff:e} of {scale:e}, \
                      residual {res:e} vs {res_ref:e}",
                     std::any::type_name::<C>()
                 );
@@ -978,7 +1076,7 @@ mod tests {
         let b: Vec<f64> = b.iter().map(|v| v - mean).collect();
         let mut results = Vec::new();
         // The leader finishing alone after the timed steps (a busy host) gives the same bits.
-        for (threads, force_solo) in [(1, false), (2, false), (3, false), (4, false), (2, true), (3, true)] {
+        for (threads, force_solo) in [(1, None), (2, Some(false)), (3, Some(false)), (4, Some(false)), (2, Some(true)), (3, Some(true)), (4, Some(true))] {
             let mut cg = StencilCg::<C>::new(&grid.pixels, grid.width, threads);
             assert_eq!(cg.parts.len(), threads);
             cg.force_solo = force_solo;

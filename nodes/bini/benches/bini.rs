@@ -40,11 +40,14 @@ fn diligent(object: &str) -> &'static PerspectiveCase {
 }
 
 fn run_diligent(case: &PerspectiveCase, preconditioner: Preconditioner) -> Vec<f64> {
+    run_diligent_with(case, IrlsSettings { preconditioner, ..IrlsSettings::default() })
+}
+
+fn run_diligent_with(case: &PerspectiveCase, settings: IrlsSettings) -> Vec<f64> {
     let grid = PixelGrid::new(case.width, case.height, &case.mask);
     let (fx, fy, cx, cy) = case.intrinsics;
     let field =
         NormalField::from_world(&grid, &grid.gather(&case.normals), Projection::Perspective { fx, fy, cx, cy }).unwrap();
-    let settings = IrlsSettings { preconditioner, ..IrlsSettings::default() };
     let r = bini(&grid, &field, None, &settings, &mut |_, _, _| Ok(())).unwrap();
     r.z.iter().map(|z| z.exp()).collect()
 }
@@ -57,6 +60,13 @@ fn bini_diligent_multigrid(object: &str) -> Vec<f64> {
 #[divan::bench(args = ["bear", "cat", "cow", "pot2"], sample_count = 3)]
 fn bini_diligent_jacobi(object: &str) -> Vec<f64> {
     run_diligent(diligent(object), Preconditioner::Jacobi)
+}
+
+/// The same with the operator's coefficients in f64 (the `bini` node's `f64_operator`).
+#[divan::bench(args = ["bear", "cat", "cow", "pot2"], sample_count = 3)]
+fn bini_diligent_jacobi_f64(object: &str) -> Vec<f64> {
+    let settings = IrlsSettings { preconditioner: Preconditioner::Jacobi, jacobi_f32_operator: false, ..IrlsSettings::default() };
+    run_diligent_with(diligent(object), settings)
 }
 
 fn synthetic() -> &'static support::DbiniCase {

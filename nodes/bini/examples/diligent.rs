@@ -1,5 +1,5 @@
 //! Runs BiNI on the shared DiLiGenT objects and prints MADE, iterations and wall time
-//! (`cargo run --release -p econ-bini --example diligent [jacobi|multigrid] [cg_tol] [f32]`).
+//! (`cargo run --release -p econ-bini --example diligent [jacobi|multigrid] [cg_tol] [f64]`).
 
 #[path = "../tests/support/mod.rs"]
 mod support;
@@ -12,8 +12,8 @@ fn main() {
         _ => Preconditioner::Multigrid,
     };
     let cg_tol: f64 = std::env::args().nth(2).map_or(1e-3, |s| s.parse().unwrap());
-    // A third argument `f32`: the Jacobi path with the operator stored in f32.
-    let jacobi_f32_operator = std::env::args().nth(3).as_deref() == Some("f32");
+    // A third argument `f64`: the Jacobi path with the operator stored in f64 (default f32).
+    let jacobi_f32_operator = std::env::args().nth(3).as_deref() != Some("f64");
     let mut total_secs = 0.0;
     for object in ["bear", "cat", "cow", "pot2"] {
         let dir = support::data_dir().join("diligent").join(object);
@@ -34,7 +34,7 @@ fn main() {
         let gt_masked: Vec<f64> = gt.iter().zip(&mask).map(|(&g, &m)| if m { g } else { f64::NAN }).collect();
         let made = support::made_median_scaled(&est, &gt_masked);
         println!(
-            "{object}: {} px, {} IRLS, {} CG, E = {:.3}, MADE {made:.5} mm, {secs:.3} s",
+            "{object}: {} px, {} IRLS, {} CG, E = {:.6}, MADE {made:.7} mm, {secs:.3} s",
             grid.n_pixels(),
             result.iterations(),
             result.cg_iterations,

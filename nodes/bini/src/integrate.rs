@@ -116,11 +116,12 @@ pub struct IrlsSettings {
     pub cg_tol: f64,
     pub cg_max_iter: usize,
     pub preconditioner: Preconditioner,
-    /// BiNI with [`Preconditioner::Jacobi`] only: store the operator's coefficients in f32
-    /// (the vectors and the arithmetic stay f64). The passes stream fewer bytes; the IRLS
-    /// trajectory moves by rounding (on DiLiGenT the CG counts differ from the official ones
-    /// by at most 2 per object, MADE by at most 0.2 %). Off by default: then the counts are
-    /// the official code's exactly.
+    /// BiNI with [`Preconditioner::Jacobi`] only: store the operator's edge weights and
+    /// Jacobi inverse in f32 (the vectors and the arithmetic stay f64, and the diagonal is the
+    /// sum of the stored weights, so the rounded operator is still a Laplacian with the same
+    /// null space). The passes stream a quarter fewer bytes. On DiLiGenT the IRLS and CG counts
+    /// are the official code's exactly and energies and MADE agree to the printed digits with
+    /// the f64 operator (`--example diligent jacobi 1e-3 f64`). On by default.
     pub jacobi_f32_operator: bool,
 }
 
@@ -133,7 +134,7 @@ impl Default for IrlsSettings {
             cg_tol: 1e-3,
             cg_max_iter: 5000,
             preconditioner: Preconditioner::Jacobi,
-            jacobi_f32_operator: false,
+            jacobi_f32_operator: true,
         }
     }
 }

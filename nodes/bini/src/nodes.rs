@@ -181,6 +181,9 @@ econ_engine::params! {
         units: String = "px".to_string(),
         /// Faces with |n̂_z| at or below this are dropped from the mesh (0 keeps all, as the official BiNI).
         min_face_normal_z: f64 = 0.0,
+        /// Jacobi path: keep the operator's coefficients in f64 instead of f32 (arithmetic is f64 either way; on
+        /// DiLiGenT both give the official IRLS/CG counts and MADE, f32 streams a quarter fewer bytes).
+        f64_operator: bool = false,
     }
 }
 
@@ -204,7 +207,9 @@ impl Node for BiniNode {
     // 2: red-black solver (checkerboard pixel numbering, f32 multigrid with over-correction).
     // 3: the Jacobi path runs on the row-span stencil (`stencil.rs`): same IRLS and CG counts
     //    and MADE, dot products summed in another order, so the last bits differ.
-    const VERSION: u32 = 3;
+    // 4: the stencil's coefficients are f32 by default (`f64_operator`), the diagonal summed
+    //    from the stored weights: same counts and MADE on DiLiGenT, last bits differ.
+    const VERSION: u32 = 4;
     const DOC: &'static str = "Bilateral normal integration (BiNI, Cao et al. 2022): a depth map and 2.5D mesh from one \
         normal map, orthographic or perspective (log-depth, depth up to scale), optionally fused with a depth prior.";
     type Params = BiniParams;
@@ -283,7 +288,7 @@ impl Node for BiniNode {
             cg_tol: params.cg_tol,
             cg_max_iter: params.cg_max_iter,
             preconditioner,
-            jacobi_f32_operator: false,
+            jacobi_f32_operator: !params.f64_operator,
         };
         let mut monitor = irls_monitor(ctx);
         let result = bini(&grid, &field, prior.as_ref().map(|p| (p, params.lambda_prior)), &settings, &mut monitor)

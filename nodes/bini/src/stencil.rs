@@ -221,7 +221,9 @@ impl<C: Coef> StencilCg<C> {
                         continue;
                     }
                     let (a, shift_i) = (&op.weight[i as usize], op.shift[i as usize] + op.weight[i as usize][SLOT_PARTNER]);
-                    let d = shift_i + a[SLOT_UP] + a[SLOT_DOWN] + a[SLOT_LEFT] + a[SLOT_RIGHT];
+                    // The diagonal of the operator as stored (the rounded weights' sum in f32).
+                    let stored = |v: f64| into_f64(C::round(v));
+                    let d = stored(shift_i) + stored(a[SLOT_UP]) + stored(a[SLOT_DOWN]) + stored(a[SLOT_LEFT]) + stored(a[SLOT_RIGHT]);
                     up[k] = C::round(a[SLOT_UP]);
                     down[k] = C::round(a[SLOT_DOWN]);
                     right[k] = C::round(a[SLOT_RIGHT]);

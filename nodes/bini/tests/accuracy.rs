@@ -165,15 +165,24 @@ fn bini_on_diligent_cow_matches_the_official_made_within_one_percent() {
     assert_eq!(grid.n_pixels(), 25_776);
     let field =
         NormalField::from_world(&grid, &grid.gather(&normals), Projection::Perspective { fx, fy, cx, cy }).unwrap();
-    let r = bini(&grid, &field, None, &IrlsSettings::default(), &mut no_monitor()).unwrap();
-    let depth: Vec<f64> = r.z.iter().map(|z| z.exp()).collect();
-    let est = grid.to_image(&depth);
     let gt_masked: Vec<f64> = gt.iter().zip(&mask).map(|(&g, &m)| if m { g } else { f64::NAN }).collect();
-    let made = support::made_median_scaled(&est, &gt_masked);
-    // Official code: 0.058 mm (data/README.md, 3 decimals; 0.0578 with more); the issue allows 1 %.
-    // The Jacobi-PCG default follows the reference's trajectory: 16 IRLS iterations, 2,397 CG steps.
-    assert!((made - 0.0578).abs() <= 0.01 * 0.0578, "MADE {made} mm");
-    assert_eq!((r.iterations(), r.cg_iterations), (16, 2397));
+    // The default stores the operator in f32; the f64 operator must give the same answer.
+    let mut results = Vec::new();
+    for jacobi_f32_operator in [true, false] {
+        let settings = IrlsSettings { jacobi_f32_operator, ..IrlsSettings::default() };
+        let r = bini(&grid, &field, None, &settings, &mut no_monitor()).unwrap();
+        let depth: Vec<f64> = r.z.iter().map(|z| z.exp()).collect();
+        let made = support::made_median_scaled(&grid.to_image(&depth), &gt_masked);
+        // Official code: 0.058 mm (data/README.md, 3 decimals; 0.0578 with more); the issue allows 1 %.
+        // The Jacobi-PCG default follows the reference's trajectory: 16 IRLS iterations, 2,397 CG steps.
+        assert!((made - 0.0578).abs() <= 0.01 * 0.0578, "f32 operator {jacobi_f32_operator}: MADE {made} mm");
+        assert_eq!((r.iterations(), r.cg_iterations), (16, 2397), "f32 operator {jacobi_f32_operator}");
+        results.push((made, *r.energies.last().unwrap()));
+    }
+    // Measured: MADE 0.0577681 mm and E 477.963520 with either.
+    let ((made_f32, e_f32), (made_f64, e_f64)) = (results[0], results[1]);
+    assert!((made_f32 - made_f64).abs() <= 1e-5 * made_f64, "MADE {made_f32} vs {made_f64} mm");
+    assert!((e_f32 - e_f64).abs() <= 1e-7 * e_f64, "energy {e_f32} vs {e_f64}");
 }
 
 #[test]

@@ -10,9 +10,10 @@
 //!
 //! Per cell the operator keeps its up, down and right edge weights, the reference's Jacobi
 //! inverse `1/max(diag, 1e-5)` and, only where BiNI has a depth prior, the diagonal shift,
-//! struct-of-arrays, in f64 or (optionally) f32 (the vectors are f64 and so is all
-//! arithmetic). The diagonal itself is summed from the edge weights in the stencil, in the
-//! assembly's order. The left weight is the right weight of the cell before (the assembly makes both
+//! struct-of-arrays, in f64 or f32 (the vectors are f64 and so is all arithmetic). The
+//! diagonal itself is summed from the stored edge weights in the stencil, in the assembly's
+//! order: with f64 coefficients it is the assembled diagonal bit for bit, with f32 the rounded
+//! operator keeps zero row sums (plus the shift), so it has the same null space. The left weight is the right weight of the cell before (the assembly makes both
 //! ends of an edge add the same two terms, so it is the same number bit for bit). Where a
 //! neighbour is missing its weight is 0, and the load at the fixed offset reads some other
 //! cell of the padded array (a finite value times 0); guards of `width + 9` zero cells before
@@ -24,7 +25,7 @@
 //! `p·q`; then `r −= αq` with `r·r` and `r·D⁻¹r` (after the last step `x` moves alone). Per
 //! node this is the arithmetic of [`crate::solver::CgSolver`]'s Jacobi path, with the
 //! stopping test `‖r‖ ≤ tol·‖b‖` after each step; only the order of the dot products' sums
-//! differs (and, optionally, the operator's rounding to f32). The passes run on a team of
+//! differs, and, with f32 coefficients (BiNI's default), the operator's rounding. The passes run on a team of
 //! threads that lives for one CG solve and meets at a
 //! spinning barrier after each pass (a rayon fork-join per pass costs more than the second
 //! core saves at these sizes). Dot products are summed per row in fixed lanes and the row sums

@@ -382,24 +382,18 @@ impl SpinBarrier {
             self.generation.fetch_add(1, Ordering::AcqRel);
             return;
         }
-        let mut spins = 0u32;
-        while self.generation.load(Ordering::Acquire) == generation {
-            assert!(!self.poisoned.load(Ordering::Relaxed), "another thread of the CG team panicked");
-            if spins < SPINS_BEFORE_YIELD {
-                spins += 1;
-                spin_loop();
-            } else {
-                std::thread::yield_now();
-            }
-        }
+        self.spin_while(|| self.generation.load(Ordering::Acquire) == generation);
     }
-}
 
-impl SpinBarrier {
     /// Waits until the other `threads − 1` threads have counted themselves in `departed`.
     fn wait_for_departures(&self, departed: &AtomicUsize) {
+        self.spin_while(|| departed.load(Ordering::Acquire) + 1 < self.threads);
+    }
+
+    /// Spins, then yields the core, while `waiting()` holds (or until a thread panics).
+    fn spin_while(&self, waiting: impl Fn() -> bool) {
         let mut spins = 0u32;
-        while departed.load(Ordering::Acquire) + 1 < self.threads {
+        while waiting() {
             assert!(!self.poisoned.load(Ordering::Relaxed), "another thread of the CG team panicked");
             if spins < SPINS_BEFORE_YIELD {
                 spins += 1;

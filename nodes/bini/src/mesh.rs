@@ -64,6 +64,39 @@ pub struct RimPrior<'a> {
     pub valid: &'a [bool],
 }
 
+/// The neighbour a grazing pixel's surface continues into: against the normal's in-image
+/// direction along its dominant axis (a normal pointing left is the left edge of something to
+/// its right; +y is one row up).
+struct Inward<'a> {
+    /// Pixel index of the inward neighbour.
+    neighbour: usize,
+    /// Which component of the normal points outward in the image (0 = x, 1 = y).
+    axis: usize,
+    /// +1 when that component is positive, −1 when negative.
+    outward_sign: f64,
+    /// Neighbour tables running along the rim's axis, one each way.
+    towards: &'a [u32],
+    back: &'a [u32],
+}
+
+fn inward<'a>(grid: &'a PixelGrid, i: usize, n: [f64; 3]) -> Option<Inward<'a>> {
+    let [nx, ny, _] = n;
+    let (neighbour, axis, outward_sign, towards, back) = if nx.abs() >= ny.abs() {
+        if nx < 0.0 { (grid.right[i], 0, -1.0, &grid.right, &grid.left) } else { (grid.left[i], 0, 1.0, &grid.left, &grid.right) }
+    } else if ny < 0.0 {
+        (grid.up[i], 1, -1.0, &grid.up, &grid.down)
+    } else {
+        (grid.down[i], 1, 1.0, &grid.down, &grid.up)
+    };
+    (neighbour != NO_PIXEL).then_some(Inward { neighbour: neighbour as usize, axis, outward_sign, towards, back })
+}
+
+/// The one-pixel depth step (≥ 0, px) that normal `n` predicts outward along `inward`'s axis:
+/// |n_axis| / |n_z|, |n_z| clamped at 0.01; 0 where `n` points inward on that axis.
+fn predicted_step_px(n: [f64; 3], inward: &Inward<'_>) -> f64 {
+    (n[inward.axis] * inward.outward_sign).max(0.0) / n[2].abs().max(RIM_MIN_ABS_NORMAL_Z)
+}
+
 /// Pixels on the rim of an occluding limb that integration attached to the surface behind it.
 /// Where a limb passes in front of another, the limb's outermost pixel has a grazing normal
 /// whose in-image direction says which side it belongs to: the surface continues from it
@@ -103,31 +136,55 @@ pub fn occlusion_rims(grid: &PixelGrid, depth_px: &[f64], normal: &[[f64; 3]], f
     };
     (0..grid.n_pixels())
         .map(|i| {
-            let [nx, ny, nz] = normal[i];
-            if !(nz.abs() < RIM_MAX_ABS_NORMAL_Z) {
+            if !(normal[i][2].abs() < RIM_MAX_ABS_NORMAL_Z) {
                 return false;
             }
-            // Inward = against the normal's in-image direction; +y is one row up.
-            let (neighbour, along, towards, back) = if nx.abs() >= ny.abs() {
-                if nx < 0.0 { (grid.right[i], nx.abs(), &grid.right, &grid.left) } else { (grid.left[i], nx.abs(), &grid.left, &grid.right) }
-            } else if ny < 0.0 {
-                (grid.up[i], ny.abs(), &grid.up, &grid.down)
-            } else {
-                (grid.down[i], ny.abs(), &grid.down, &grid.up)
+            let Some(inward) = inward(grid, i, normal[i]) else {
+                return false;
             };
-            if neighbour == NO_PIXEL {
-                return false;
-            }
-            let j = neighbour as usize;
-            let predicted = along / nz.abs().max(RIM_MIN_ABS_NORMAL_Z);
-            let step = depth_px[i] - depth_px[j];
+            let predicted = predicted_step_px(normal[i], &inward);
+            let step = depth_px[i] - depth_px[inward.neighbour];
             let behind = match facing {
                 Facing::TowardCamera => step > 0.0,
                 Facing::AwayFromCamera => step < 0.0,
             };
-            behind && step.abs() > 2.0 * predicted + RIM_STEP_MARGIN_PX && prior_jump(i, towards, back) >= 0.5 * step.abs()
+            behind
+                && step.abs() > 2.0 * predicted + RIM_STEP_MARGIN_PX
+                && prior_jump(i, inward.towards, inward.back) >= 0.5 * step.abs()
         })
         .collect()
+}
+
+/// Moves the flagged `rims` of `depth_px` (from [`occlusion_rims`] on the same depths) onto the
+/// limb they belong to and returns how many moved. A rim pixel gets its inward neighbour's
+/// depth plus the one-pixel step the two normals predict by the trapezoid rule,
+/// ½ (s_rim + s_inward) with s = |n_axis| / |n_z| along the rim's axis, s_inward capped at
+/// s_rim (on a convex silhouette the slope only steepens outward, so the chord is no steeper
+/// than the rim's own slope), away from `facing`'s camera: the limb's edge curves away from the
+/// camera that sees it. A flag requires a step of more than 2 s_rim + 3 px, so a snapped rim
+/// stays less than half-way across it, on its own limb's side; the faces to the far surface
+/// then rise by the rest of the step, more than s_rim + 3 px (over 5 px for any grazing
+/// normal) across one pixel, steeper than the 4.9 px at which ECON's `|n̂_z| ≤ 0.2` rule of
+/// [`grid_mesh`] removes a face. Neighbour depths are taken from the depths as given, so the
+/// result does not depend on the pixel order.
+pub fn snap_occlusion_rims(grid: &PixelGrid, depth_px: &mut [f64], normal: &[[f64; 3]], facing: Facing, rims: &[bool]) -> usize {
+    let away_from_camera = match facing {
+        Facing::TowardCamera => 1.0,
+        Facing::AwayFromCamera => -1.0,
+    };
+    let snapped: Vec<(usize, f64)> = (0..grid.n_pixels())
+        .filter(|&i| rims[i])
+        .filter_map(|i| {
+            let inward = inward(grid, i, normal[i])?;
+            let rim_step = predicted_step_px(normal[i], &inward);
+            let inward_step = predicted_step_px(normal[inward.neighbour], &inward).min(rim_step);
+            Some((i, depth_px[inward.neighbour] + away_from_camera * 0.5 * (rim_step + inward_step)))
+        })
+        .collect();
+    for &(i, depth) in &snapped {
+        depth_px[i] = depth;
+    }
+    snapped.len()
 }
 
 /// Triangulates the pixels with `keep[i]` of `grid`, with vertex `i` at `position[i]` (a frame
@@ -248,6 +305,77 @@ mod tests {
         let d: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col == 0 { 4.0 } else { 0.0 }).collect();
         let rims = occlusion_rims(&grid, &d, &normals, Facing::TowardCamera, RimPrior { depth_px: &body_step, valid: &valid });
         assert!(rims.iter().all(|r| !r));
+    }
+
+    /// Flags the rims of `depth_px` and snaps them.
+    fn snap_rims(grid: &PixelGrid, depth_px: &mut [f64], normal: &[[f64; 3]], facing: Facing, prior: RimPrior<'_>) -> usize {
+        let rims = occlusion_rims(grid, depth_px, normal, facing, prior);
+        snap_occlusion_rims(grid, depth_px, normal, facing, &rims)
+    }
+
+    #[test]
+    fn snapped_occlusion_rims_join_their_own_limb_and_the_faces_across_the_step_go() {
+        // The crossed-limb step of the test above: a far plane at 40 px (columns 0–5), a near
+        // limb at 0 px (columns 7–11), and its grazing left edge (column 6, slope 4) integrated
+        // onto the far plane as a 4 px lip.
+        let normal = |c: f64| if c == 6.0 { [-0.97, 0.0, 0.243] } else { [0.0, 0.0, 1.0] };
+        let (grid, _, normals) = surface(|_| 0.0, normal);
+        let lip: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col < 6 { 40.0 } else if col == 6 { 36.0 } else { 0.0 }).collect();
+        let body_step: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col < 6 { 41.0 } else { 1.0 }).collect();
+        let valid = vec![true; 144];
+        let prior = RimPrior { depth_px: &body_step, valid: &valid };
+        // Faces of the blocks whose left column is `col`, with ECON's |n̂_z| ≤ 0.2 rule only.
+        let faces_at = |depth_px: &[f64], col: f32| -> usize {
+            let position: Vec<[f64; 3]> =
+                grid.pixels.iter().zip(depth_px).map(|(&(row, c), &d)| [c as f64, -(row as f64), -d]).collect();
+            let mesh = grid_mesh(&grid, &position, &[true; 144], Facing::TowardCamera, 0.2, None);
+            mesh.triangles.iter().filter(|t| t.iter().map(|&v| mesh.positions[v as usize][0]).fold(f32::INFINITY, f32::min) == col).count()
+        };
+        let faces_per_block_column = 2 * 11;
+        // As integrated: the lip's faces to the far plane (a 4 px rise, |n̂_z| ≈ 0.24) stay as a fin,
+        // those to the limb (36 px) go.
+        assert_eq!(faces_at(&lip, 5.0), faces_per_block_column);
+        assert_eq!(faces_at(&lip, 6.0), 0);
+        let mut snapped = lip.clone();
+        assert_eq!(snap_rims(&grid, &mut snapped, &normals, Facing::TowardCamera, prior), 12);
+        for (&(_, col), (&before, &after)) in grid.pixels.iter().zip(lip.iter().zip(&snapped)) {
+            if col == 6 {
+                // The limb's depth plus ½ (4 + 0) px: the rim's slope and the flat limb's, averaged.
+                assert!((after - 0.5 * (0.97 / 0.243)).abs() < 1e-9, "rim snapped to {after} px");
+            } else {
+                assert_eq!(before, after, "column {col} is no rim");
+            }
+        }
+        // Snapped: the faces across the 38 px step go, the rim closes the limb's edge instead.
+        assert_eq!(faces_at(&snapped, 5.0), 0);
+        assert_eq!(faces_at(&snapped, 6.0), faces_per_block_column);
+        // Where the body is smooth (a rolled hem), or seen from behind, nothing moves.
+        let body_smooth: Vec<f64> = grid.pixels.iter().map(|&(_, col)| col as f64).collect();
+        let mut hem = lip.clone();
+        let smooth = RimPrior { depth_px: &body_smooth, valid: &valid };
+        assert_eq!(snap_rims(&grid, &mut hem, &normals, Facing::TowardCamera, smooth), 0);
+        let mut from_behind = lip.clone();
+        assert_eq!(snap_rims(&grid, &mut from_behind, &normals, Facing::AwayFromCamera, prior), 0);
+        assert_eq!((hem, from_behind), (lip.clone(), lip));
+    }
+
+    #[test]
+    fn snapped_back_rims_move_away_from_the_back_camera() {
+        // The back surface of the same crossing, mirrored in depth: the back camera looks from
+        // +depth, the near limb's back at 40 px, the far surface's at 0 px, the rim joined to
+        // the far one as a lip at 4 px; the rim curves toward the front camera, to 40 − 2 px.
+        let normal = |c: f64| if c == 6.0 { [-0.97, 0.0, -0.243] } else { [0.0, 0.0, -1.0] };
+        let (grid, _, normals) = surface(|_| 0.0, normal);
+        let lip: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col < 6 { 0.0 } else if col == 6 { 4.0 } else { 40.0 }).collect();
+        let body: Vec<f64> = grid.pixels.iter().map(|&(_, col)| if col < 6 { 1.0 } else { 41.0 }).collect();
+        let valid = vec![true; 144];
+        let mut snapped = lip.clone();
+        let n = snap_rims(&grid, &mut snapped, &normals, Facing::AwayFromCamera, RimPrior { depth_px: &body, valid: &valid });
+        assert_eq!(n, 12);
+        for (&(_, col), &d) in grid.pixels.iter().zip(&snapped) {
+            let expected = if col == 6 { 40.0 - 0.5 * (0.97 / 0.243) } else if col < 6 { 0.0 } else { 40.0 };
+            assert!((d - expected).abs() < 1e-9, "column {col}: {d} px");
+        }
     }
 
     #[test]

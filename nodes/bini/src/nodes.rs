@@ -7,7 +7,7 @@ use crate::grid::PixelGrid;
 use crate::integrate::{
     DbiniWeights, DepthPrior, IntegrationError, IrlsSettings, NormalField, Projection, bini, dbini,
 };
-use crate::mesh::{DepthJumps, Facing, RimPrior, grid_mesh, occlusion_rims};
+use crate::mesh::{DepthJumps, Facing, RimPrior, grid_mesh, occlusion_rims, snap_occlusion_rims};
 use crate::solver::Preconditioner;
 
 fn node_error(e: IntegrationError) -> NodeError {
@@ -35,6 +35,29 @@ fn parse_units(s: &str) -> Option<Units> {
         _ => None,
     }
 }
+
+/// What `dbini` does with the rim pixels of occluding limbs that integration joined to the
+/// surface behind them ([`occlusion_rims`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RimTreatment {
+    /// Leave them where integration put them (ECON).
+    Keep,
+    /// Leave them out of the meshes; the depth maps keep them.
+    Drop,
+    /// Move them onto their own limb ([`snap_occlusion_rims`]), in the depth maps and the meshes.
+    Snap,
+}
+
+fn parse_rim_treatment(s: &str) -> Option<RimTreatment> {
+    match s {
+        "keep" => Some(RimTreatment::Keep),
+        "drop" => Some(RimTreatment::Drop),
+        "snap" => Some(RimTreatment::Snap),
+        _ => None,
+    }
+}
+
+const RIM_TREATMENT_CHOICES: &str = "must be \"keep\", \"drop\" or \"snap\"";
 
 fn parse_preconditioner(s: &str) -> Option<Preconditioner> {
     match s {
@@ -364,10 +387,12 @@ econ_engine::params! {
         /// Also drop faces across depth discontinuities: an edge whose depth change differs from what the normals at
         /// its ends predict by more than this, world units (×256 px at 512²; in px with `units: "px"`). 0 = off (ECON).
         max_depth_jump: f64 = 0.0,
-        /// Also drop the rim pixels of occluding limbs that integration joined to the surface behind them (a grazing
-        /// normal whose inward neighbour lies across a far larger step than it predicts): the one-pixel lips that
-        /// show as fins in side views where a limb passes in front of another. Off = ECON.
-        drop_occlusion_rims: bool = false,
+        /// The rim pixels of occluding limbs that integration joined to the surface behind them (a grazing normal
+        /// whose inward neighbour lies across a far larger step than it predicts): the one-pixel lips that show as
+        /// fins in side views where a limb passes in front of another. "keep" (ECON), "drop" (left out of the
+        /// meshes) or "snap" (moved onto their own limb, their inward neighbour's depth plus the step the normals
+        /// predict, in the depth maps and the meshes; the faces across the step then go by `min_face_normal_z`).
+        occlusion_rims: String = "keep".to_string(),
         /// CG preconditioner: "multigrid" (fast) or "jacobi" (the reference's).
         preconditioner: String = "multigrid".to_string(),
     }
@@ -386,6 +411,9 @@ impl Params for DbiniParams {
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
             p.push(ParamProblem::new("min_face_normal_z", "must be in [0, 1)"));
         }
+        if parse_rim_treatment(&self.occlusion_rims).is_none() {
+            p.push(ParamProblem::new("occlusion_rims", RIM_TREATMENT_CHOICES));
+        }
         p
     }
 }
@@ -402,7 +430,9 @@ impl Node for DbiniNode {
     // 4: the robust prior starts from the converged quadratic stage again (10·tol cost the
     //    poses seed 6 0.2 cm of Chamfer) and shifts by ECON's plain mean offset; only the
     //    damping of VERSION 3 stays.
-    // 5: `drop_occlusion_rims` (off by default: then the outputs are VERSION 4's).
+    // 5: `drop_occlusion_rims` (off by default: then the outputs are VERSION 4's); since
+    //    replaced by `occlusion_rims` ("keep" by default, VERSION 4's outputs again; "drop" is
+    //    the old `true`; "snap" added).
     const VERSION: u32 = 5;
     const DOC: &'static str = "ECON's d-BiNI: front and back depth integrated jointly from front/back normal maps (both on \
         the front pixel grid, orthographic) with a body-depth prior and silhouette consistency; outputs both depth maps \
@@ -424,11 +454,17 @@ impl Node for DbiniNode {
             PortSpec::required::<DepthMap>("depth_back", "back depth (axial px or world Z per `units`), NaN outside"),
             PortSpec::required::<Mesh>("mesh_front", "front 2.5D mesh, outward toward the camera"),
             PortSpec::required::<Mesh>("mesh_back", "back 2.5D mesh, outward away from the camera"),
-            PortSpec::required::<Metrics>("stats", "irls_iterations, cg_iterations, energy, n_pixels, n_intersecting_px"),
+            PortSpec::required::<Metrics>(
+                "stats",
+                "irls_iterations, cg_iterations, energy, n_pixels, n_intersecting_px; n_rim_px_front, n_rim_px_back \
+                 unless occlusion_rims is keep",
+            ),
         ]
     }
     fn run(&self, ctx: &NodeContext<'_>, params: &DbiniParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
         let (units, preconditioner) = solver_choices(&params.units, &params.preconditioner)?;
+        let rim_treatment =
+            parse_rim_treatment(&params.occlusion_rims).ok_or_else(|| NodeError::invalid(format!("occlusion_rims {RIM_TREATMENT_CHOICES}")))?;
         let front = inputs.get::<NormalMap>("normal_front")?;
         let back = inputs.get::<NormalMap>("normal_back")?;
         check_same_size("the back normal map", back.width, back.height, front)?;
@@ -493,7 +529,23 @@ impl Node for DbiniNode {
         let result = dbini(&grid, &field_front, &field_back, &p_front, &p_back, &lambdas, &settings, &mut monitor)
             .map_err(node_error)?;
         let n = grid.n_pixels();
-        let (z_front, z_back) = result.z.split_at(n);
+        let (normal_front, normal_back) = (gather_normals(&grid, front), gather_normals(&grid, back));
+        fn rim_prior(prior: &DepthPrior) -> RimPrior<'_> {
+            RimPrior { depth_px: &prior.value, valid: &prior.valid }
+        }
+        let (mut z_front, mut z_back) = (result.z[..n].to_vec(), result.z[n..].to_vec());
+        // Snapping moves a front rim toward the front camera and a back rim away from it, both
+        // away from the other surface; the intersection cut is decided on the snapped depths,
+        // where the depth maps and meshes have them.
+        let mut n_rim_px = None;
+        if rim_treatment == RimTreatment::Snap {
+            let rims_front = occlusion_rims(&grid, &z_front, &normal_front, Facing::TowardCamera, rim_prior(&p_front));
+            let rims_back = occlusion_rims(&grid, &z_back, &normal_back, Facing::AwayFromCamera, rim_prior(&p_back));
+            let n_front = snap_occlusion_rims(&grid, &mut z_front, &normal_front, Facing::TowardCamera, &rims_front);
+            let n_back = snap_occlusion_rims(&grid, &mut z_back, &normal_back, Facing::AwayFromCamera, &rims_back);
+            n_rim_px = Some((n_front, n_back));
+        }
+        let (z_front, z_back) = (&z_front[..], &z_back[..]);
         let intersecting: Vec<bool> = z_front.iter().zip(z_back).map(|(f, b)| f >= b).collect();
         let n_intersecting = intersecting.iter().filter(|&&x| x).count();
         let keep: Vec<bool> = if params.cut_intersection {
@@ -508,19 +560,22 @@ impl Node for DbiniNode {
                 depth_map_from(&grid, &world_z, &keep, DepthKind::WorldZ)
             }
         };
-        let (normal_front, normal_back) = (gather_normals(&grid, front), gather_normals(&grid, back));
         fn jumps(normal: &[[f64; 3]], max_jump: f64) -> Option<DepthJumps<'_>> {
             (max_jump > 0.0).then_some(DepthJumps { normal, max_jump })
         }
-        let without_rims = |z: &[f64], normal: &[[f64; 3]], facing: Facing, prior: &DepthPrior| -> Vec<bool> {
-            if !params.drop_occlusion_rims {
-                return keep.clone();
+        let without_rims = |z: &[f64], normal: &[[f64; 3]], facing: Facing, prior: &DepthPrior| -> (Vec<bool>, usize) {
+            if rim_treatment != RimTreatment::Drop {
+                return (keep.clone(), 0);
             }
-            let rims = occlusion_rims(&grid, z, normal, facing, RimPrior { depth_px: &prior.value, valid: &prior.valid });
-            keep.iter().zip(rims).map(|(&k, rim)| k && !rim).collect()
+            let rims = occlusion_rims(&grid, z, normal, facing, rim_prior(prior));
+            let n_rims = rims.iter().filter(|&&r| r).count();
+            (keep.iter().zip(rims).map(|(&k, rim)| k && !rim).collect(), n_rims)
         };
-        let keep_front = without_rims(z_front, &normal_front, Facing::TowardCamera, &p_front);
-        let keep_back = without_rims(z_back, &normal_back, Facing::AwayFromCamera, &p_back);
+        let (keep_front, n_dropped_front) = without_rims(z_front, &normal_front, Facing::TowardCamera, &p_front);
+        let (keep_back, n_dropped_back) = without_rims(z_back, &normal_back, Facing::AwayFromCamera, &p_back);
+        if rim_treatment == RimTreatment::Drop {
+            n_rim_px = Some((n_dropped_front, n_dropped_back));
+        }
         let mesh_front = grid_mesh(
             &grid,
             &orthographic_positions(&grid, z_front, scale),
@@ -543,6 +598,10 @@ impl Node for DbiniNode {
         stats.insert("energy", *result.energies.last().unwrap_or(&f64::NAN));
         stats.insert("n_pixels", n as f64);
         stats.insert("n_intersecting_px", n_intersecting as f64);
+        if let Some((n_front, n_back)) = n_rim_px {
+            stats.insert("n_rim_px_front", n_front as f64);
+            stats.insert("n_rim_px_back", n_back as f64);
+        }
         Ok(Outputs::new()
             .with("depth_front", depth_out(z_front))
             .with("depth_back", depth_out(z_back))

@@ -103,6 +103,14 @@ fn dbini_node_in_world_units_puts_front_before_back_and_orients_meshes_outward()
             assert!((*zf as f64 + want / scale).abs() < 0.05, "{zf} vs {}", -want / scale);
         }
     }
+    // A lone sphere occludes nothing: snapping finds no rim and changes nothing.
+    let snapped = run("dbini", "(thickness: 0.0, occlusion_rims: \"snap\")", &inputs).unwrap();
+    let stats = snapped.get::<Metrics>("stats").unwrap();
+    assert_eq!((stats.values["n_rim_px_front"], stats.values["n_rim_px_back"]), (0.0, 0.0));
+    for name in ["depth_front", "depth_back"] {
+        let (kept, snapped) = (out.get::<DepthMap>(name).unwrap(), snapped.get::<DepthMap>(name).unwrap());
+        assert!(kept.depth.iter().zip(&snapped.depth).all(|(a, b)| a.to_bits() == b.to_bits()), "{name}");
+    }
     for (name, sign) in [("mesh_front", 1.0f32), ("mesh_back", -1.0f32)] {
         let mesh = out.get::<Mesh>(name).unwrap();
         assert!(mesh.n_triangles() > 1000);
@@ -173,9 +181,10 @@ fn degenerate_inputs_give_clear_node_errors() {
 fn invalid_params_are_reported_per_field() {
     let reg = registry();
     let node = reg.node("dbini").unwrap();
-    let params = node.parse_params("(k: -1.0, max_iter: 0, lambda_depth: -1.0, min_face_normal_z: 1.5)").unwrap();
+    let params =
+        node.parse_params("(k: -1.0, max_iter: 0, lambda_depth: -1.0, min_face_normal_z: 1.5, occlusion_rims: \"snapp\")").unwrap();
     let fields: Vec<String> = params.validate().into_iter().map(|p| p.field).collect();
-    assert_eq!(fields, ["k", "max_iter", "lambda_depth", "min_face_normal_z"]);
+    assert_eq!(fields, ["k", "max_iter", "lambda_depth", "min_face_normal_z", "occlusion_rims"]);
     assert!(node.parse_params("(kk: 1.0)").is_err());
 }
 

@@ -2,11 +2,14 @@
 //! before and after, for tuning the objective without the engine:
 //! `CONFIGS="WN=20;WN=40,WIN=0.5" cargo run --release -p econ-fit --example fit_eval -- [n_seeds] [resolution]`.
 //! Each `;`-separated config sets any of: ITERS, LR, SLR, WN (normal weight), WS (silhouette),
-//! WJ (landmarks), NOISE (uniform landmark noise amplitude in px at 512², default 2), GNOISE (Gaussian landmark noise σ instead), LEPS (landmark smoothing px), WIN (silhouette fill weight, default 1 here), WP (prior), RPX (render
-//! side), FS/FSH (scale/shape free, 1/0), PK (perturbation factor, 0 = start from the GT body),
+//! WJ (landmarks), NOISE (uniform landmark noise amplitude in px at 512², default 2), GNOISE (Gaussian landmark
+//! noise σ instead, as `landmarks.from_body`; the graph's 2 px needs GNOISE=2), LEPS (landmark smoothing px), WIN
+//! (silhouette fill weight), WP (pose prior), WSP (shape prior), NFOLLOW (normal targets follow the projection,
+//! 1/0), RPX (render side), FS/FSH (scale/shape free, 1/0), PARTS (the silhouette errors by body joint), PK
+//! (perturbation factor, 0 = start from the GT body),
 //! OWN (1 = fit to the GT body's own renders), FEET (1 = add the heel/toe landmarks), ZERR (depth
 //! error only), CURVE, PHASES, DEBUGN,
-//! QUIET. Subjects are generated once and shared by the configs.
+//! QUIET. Unset knobs take the node's defaults. Subjects are generated once and shared by the configs.
 
 use std::time::Instant;
 
@@ -62,6 +65,10 @@ fn main() {
     let quiet = env("QUIET", 0.0) > 0.0;
     let mut totals = [0.0f64; 5];
     let mut n = 0.0;
+    let mut part_extra = vec![0usize; 64];
+    let mut part_missed = vec![0usize; 64];
+    let mut part_union = vec![0usize; 64];
+    let mut part_names: Vec<String> = Vec::new();
     for (family, seed, subject) in &subjects {
         let (family, seed) = (*family, *seed);
         {
@@ -111,17 +118,20 @@ fn main() {
             };
             let names = model.joint_names();
             let joints = default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect();
+            let defaults = ObjectiveOptions::default();
             let options = FitOptions {
                 iterations: env("ITERS", 50.0) as u32,
                 learning_rate: env("LR", 0.01),
                 scale_learning_rate: env("SLR", 0.001),
                 objective: ObjectiveOptions {
-                    normal_weight: env("WN", 20.0),
+                    normal_weight: env("WN", defaults.normal_weight),
                     silhouette_weight: env("WS", 1.0),
                     landmark_weight: env("WJ", 1.0),
                     landmark_smoothing_px: env("LEPS", 1.0),
-                    silhouette_fill_weight: env("WIN", 1.0),
+                    silhouette_fill_weight: env("WIN", defaults.silhouette_fill_weight),
                     prior_weight: env("WP", 0.0),
+                    shape_prior_weight: env("WSP", 0.0),
+                    normal_targets_follow_projection: env("NFOLLOW", defaults.normal_targets_follow_projection as u8 as f64) > 0.0,
                     render_px: env("RPX", 256.0) as u32,
                     ..Default::default()
                 },
@@ -129,7 +139,7 @@ fn main() {
                     joints,
                     translation: true,
                     scale: env("FS", 1.0) > 0.0,
-                    shape: if env("FSH", 1.0) > 0.0 { model.shape_defaults().into_iter().map(|s| s.0).collect() } else { vec![] },
+                    shape: if env("FSH", 0.0) > 0.0 { model.shape_defaults().into_iter().map(|s| s.0).collect() } else { vec![] },
                 },
                 shape_step: 1e-4,
             };
@@ -137,7 +147,8 @@ fn main() {
                 let problem = econ_fit::fit::Problem::new(model, &est.params, &obs, &options);
                 let state = problem.state(&problem.x0).unwrap();
                 let targets = problem.targets(&state);
-                let mut errs: Vec<f64> = targets.normals.iter().map(|(v, t, _)| {
+                let mut errs: Vec<f64> = targets.normals.iter().map(|nt| {
+                    let (v, t) = (&nt.vertex, nt.normal());
                     let n = state.world_normal(*v as usize);
                     (n[0]-t[0]).abs() + (n[1]-t[1]).abs() + (n[2]-t[2]).abs()
                 }).collect();
@@ -146,16 +157,17 @@ fn main() {
                 println!("normal L1 at start: median {:.4} p90 {:.4} p99 {:.4} mean {:.4} n {}", errs[k/2], errs[k*9/10], errs[k*99/100], errs.iter().sum::<f64>()/k as f64, k);
                 let (names, labels) = model.vertex_labels();
                 let mut by = vec![(0.0, 0usize, 0usize); names.len()];
-                for (v, t, _) in &targets.normals {
+                for nt in &targets.normals {
+                    let (v, t) = (&nt.vertex, nt.normal());
                     let n = state.world_normal(*v as usize);
                     let e = (n[0]-t[0]).abs() + (n[1]-t[1]).abs() + (n[2]-t[2]).abs();
                     let l = labels[*v as usize] as usize;
                     by[l].0 += e; by[l].1 += 1; if e > 0.35 { by[l].2 += 1; }
                 }
                 for (l, name) in names.iter().enumerate() { if by[l].1 > 0 { println!("  {name}: n {} mean {:.3} over0.35 {}", by[l].1, by[l].0 / by[l].1 as f64, by[l].2); } }
-                let v = targets.normals[k/3].0 as usize;
+                let v = targets.normals[k/3].vertex as usize;
                 let p = state.world_vertices[v];
-                println!("vertex {v}: world {:?} normal {:?} target {:?} mesh pos {:?}", p, state.world_normal(v), targets.normals[k/3].1, subject.body_mesh.positions[v]);
+                println!("vertex {v}: world {:?} normal {:?} target {:?} mesh pos {:?}", p, state.world_normal(v), targets.normals[k/3].normal(), subject.body_mesh.positions[v]);
             }
             if env("PHASES", 0.0) > 0.0 {
                 let problem = econ_fit::fit::Problem::new(model, &est.params, &obs, &options);
@@ -201,6 +213,39 @@ fn main() {
             let e1 = joint_error_cm(model, &fitted, &subject.body);
             let i0 = iou(&est_mesh, &subject.body_mesh);
             let i1 = iou(&fit_mesh, &subject.body_mesh);
+            if env("PARTS", 0.0) > 0.0 {
+                // Symmetric difference of the fitted and GT front silhouettes by body part:
+                // missed pixels labelled by the GT face, extra ones by the fitted face.
+                let cam = Camera::orthographic(512);
+                let rf = econ_render::render_cpu(&fit_mesh, &cam, View::Front);
+                let rg = econ_render::render_cpu(&subject.body_mesh, &cam, View::Front);
+                // Each vertex by its heaviest bone, lifted to the nearest body joint above it.
+                let pieces = model.fit_pieces(&subject.body.params).unwrap();
+                let names = model.joint_names();
+                let body_joints: Vec<usize> = default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect();
+                let lift = |mut k: usize| loop {
+                    if let Some(p) = body_joints.iter().position(|&b| b == k) { break p; }
+                    let parent = pieces.joint_parents[k];
+                    if parent < 0 { break 0; }
+                    k = parent as usize;
+                };
+                let labels: Vec<usize> = pieces.influences.iter().map(|inf| {
+                    let k = inf.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |e| e.0 as usize);
+                    lift(k)
+                }).collect();
+                let label_names: Vec<String> = default_body_joints(model);
+                let tris = model.triangles();
+                let label_of = |f: u32| labels[tris[f as usize][0] as usize];
+                for k in 0..rf.mask.data.len() {
+                    match (rf.mask.data[k], rg.mask.data[k]) {
+                        (true, false) => part_extra[label_of(rf.face.face[k])] += 1,
+                        (false, true) => part_missed[label_of(rg.face.face[k])] += 1,
+                        (true, true) => part_union[label_of(rg.face.face[k])] += 1,
+                        _ => {}
+                    }
+                }
+                part_names = label_names;
+            }
             let last = result.curve.last().unwrap();
             if !quiet { println!(
                 "{family:?} seed {seed}: joints {e0:.2} → {e1:.2} cm, IoU {i0:.4} → {i1:.4}, {secs:.2} s, loss {:.3} → {:.3} (loose {})",
@@ -222,5 +267,11 @@ fn main() {
         totals[3] / n,
         totals[4] / n
     );
+    let mut rows: Vec<(usize, usize, usize, &String)> =
+        part_names.iter().enumerate().map(|(l, name)| (part_extra[l], part_missed[l], part_union[l], name)).collect();
+    rows.sort_by_key(|r| std::cmp::Reverse(r.0 + r.1));
+    for (extra, missed, both, name) in rows.iter().take(20) {
+        println!("  {name}: extra {extra} missed {missed} (both {both}) px");
+    }
     }
 }

@@ -206,11 +206,18 @@ impl<'a> Problem<'a> {
     }
 
     fn prior(&self, x: &[f64], gradient: Option<&mut [f64]>) -> f64 {
-        let w = self.options.objective.prior_weight;
-        let n = 3 * self.options.free.joints.len();
+        let objective = &self.options.objective;
+        let n_pose = 3 * self.options.free.joints.len();
+        let shape_at = self.layout.shape_at();
+        let weighted = (0..n_pose)
+            .map(|k| (k, objective.prior_weight))
+            .chain((shape_at..self.layout.len()).map(|k| (k, objective.shape_prior_weight)));
         let mut value = 0.0;
         let mut g = gradient;
-        for k in 0..n {
+        for (k, w) in weighted {
+            if w == 0.0 {
+                continue;
+            }
             let d = x[k] - self.x0[k];
             value += w * d * d;
             if let Some(g) = g.as_deref_mut() {

@@ -156,7 +156,7 @@ econ_engine::params! {
         /// Adam learning rate of the crop scale (ECON keeps the scale fixed: put "scale" out of `free`).
         scale_learning_rate: f64 = 0.001,
         /// Weight of the normal term (per vertex, smooth L1 per channel).
-        normal_weight: f64 = 20.0,
+        normal_weight: f64 = 80.0,
         /// Weight of the silhouette term (pixels).
         silhouette_weight: f64 = 1.0,
         /// Weight of the landmark term (pixels; ECON: 1, ×10 for loose clothing).
@@ -172,13 +172,20 @@ econ_engine::params! {
         body_overlap_thres: f64 = 0.0,
         /// Weight of the pushes that make the body fill the mask (outline inside it, uncovered mask) relative to the
         /// pull of outline outside it (1 = symmetric, as ECON; lower keeps a body under loose clothes from inflating).
-        silhouette_fill_weight: f64 = 0.2,
+        silhouette_fill_weight: f64 = 0.1,
         /// Weight of Σ‖θ − θ₀‖² over the free joints (not in ECON; 0 = off).
         prior_weight: f64 = 0.0,
+        /// Weight of Σ(β − β₀)² over the free shape coordinates, the estimate's shape as a prior (not in ECON; 0 = off):
+        /// the clothed cues see the clothes, and without it the shape grows into them.
+        shape_prior_weight: f64 = 0.0,
+        /// Sample each visible vertex's target normal where it projects (bilinear), so the normal term also moves
+        /// the body across the image (as a rendered-image loss does); false = the pixel's normal, fixed per iteration.
+        normal_targets_follow_projection: bool = true,
         /// Side of the hard render that decides visibility and the outline each iteration.
         render_px: u32 = 256,
-        /// Free parameter groups: any of "pose", "translation", "scale", "shape".
-        free: Vec<String> = vec!["pose".into(), "translation".into(), "scale".into(), "shape".into()],
+        /// Free parameter groups: any of "pose", "translation", "scale", "shape" (ECON frees the shape too; here it
+        /// stays at the estimate by default: the clothed cues grow it into the clothes, see docs/body_fit.md).
+        free: Vec<String> = vec!["pose".into(), "translation".into(), "scale".into()],
         /// Free joints by name; empty = the model's body joints (Anny: 20 SMPL-like bones, SMPL-X: joints 0–21).
         free_joints: Vec<String> = Vec::new(),
         /// SMPL-X shape coordinates that move (beta0 … beta{n−1}; Anny moves all six phenotypes).
@@ -206,6 +213,7 @@ impl Params for BodyFitParams {
             ("body_overlap_thres", self.body_overlap_thres),
             ("silhouette_fill_weight", self.silhouette_fill_weight),
             ("prior_weight", self.prior_weight),
+            ("shape_prior_weight", self.shape_prior_weight),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 problems.push(ParamProblem::new(name, "must be finite and ≥ 0"));
@@ -260,6 +268,8 @@ impl BodyFitParams {
                 body_overlap_thres: self.body_overlap_thres,
                 silhouette_fill_weight: self.silhouette_fill_weight,
                 prior_weight: self.prior_weight,
+                shape_prior_weight: self.shape_prior_weight,
+                normal_targets_follow_projection: self.normal_targets_follow_projection,
                 render_px: self.render_px,
             },
             free: FreeParams { joints, translation: has("translation"), scale: has("scale"), shape },
@@ -289,10 +299,11 @@ pub struct BodyFitNode;
 
 impl Node for BodyFitNode {
     const KIND: &'static str = "body.fit";
-    const VERSION: u32 = 1;
+    // 2: normal targets follow the projection, normal weight 80, fill weight 0.1, shape fixed.
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Refines an estimated body (Anny or SMPL-X) against the clothed normal maps, the person mask and \
         optional 2D landmarks (ECON Eq. 1): Adam/AMSGrad with a plateau schedule over per-joint rotations, translation, \
-        scale and shape; per-iteration correspondences from a hard render, analytic gradients through skinning. \
+        scale (and shape, when freed); per-iteration correspondences from a hard render, analytic gradients through skinning. \
         Without landmarks the landmark term is off.";
     type Params = BodyFitParams;
     fn inputs() -> Vec<PortSpec> {

@@ -4,16 +4,21 @@
 //! over body vertices or keypoints with **correspondences fixed for one iteration** (as ICP
 //! does), rebuilt from a hard render of the current body at the start of each iteration:
 //! - **normals**: each vertex visible from the front (back) that lands inside the clothed mask
-//!   is compared with the clothed normal at its pixel, `ρ(n_i − t_i)` with ρ a smooth L1 per
-//!   channel (ECON: L1 per pixel inside body ∩ mask). `n_i` is the area-weighted vertex normal
-//!   of the posed mesh, the normal the renderer interpolates;
+//!   is compared with the clothed normal where it projects, `ρ(n_i − N(π(v_i)))` with ρ a
+//!   smooth L1 per channel (ECON: L1 per pixel inside body ∩ mask). `n_i` is the area-weighted
+//!   vertex normal of the posed mesh, the normal the renderer interpolates; `N` is bilinear in
+//!   the 2×2 pixels around the vertex's projection at the iteration's start, so the term also
+//!   moves vertices across the image — the derivative an image-space normal loss has through
+//!   a differentiable renderer, and the one that centres a limb in its sleeve (with the pixel's
+//!   normal held fixed the term cannot translate a limb, and the noisy landmarks place it);
 //! - **silhouette**: vertices on the body's outline are pulled onto the clothed mask's
 //!   boundary through its signed distance field φ, `ρ_s(φ(px))`, and every mask boundary pixel
 //!   the body does not cover pulls its nearest outline vertex, `ρ_s(|px − b|)`, with
 //!   ρ_s(d) = √(d² + 1) − 1 px (≈ |d|: the same constant push per unit of outline that
 //!   ECON's `mean|S − G|` gives);
 //! - **landmarks**: ECON's `mean_k c_k ‖m_k − g_k‖` (smoothed, ε = 1 px), in pixels;
-//! - **prior**: `Σ ‖θ_j − θ_j⁰‖²` over the free joints (not in ECON; 0 turns it off).
+//! - **prior**: `Σ ‖θ_j − θ_j⁰‖²` over the free joints and `Σ (β_k − β_k⁰)²` over the free
+//!   shape coordinates, each with its own weight (not in ECON; 0 turns it off).
 //!
 //! With the correspondences fixed each term is a smooth function of the body parameters; its
 //! gradient flows through linear blend skinning analytically ([`backprop`]), and the tests
@@ -47,6 +52,14 @@ pub struct ObjectiveOptions {
     /// symmetric `|S − G|`; below 1 a body under loose clothing is not inflated to the cloth).
     pub silhouette_fill_weight: f64,
     pub prior_weight: f64,
+    /// Weight of `Σ (β_k − β_k⁰)²` over the free shape coordinates: the estimate's shape as a
+    /// prior (not in ECON; 0 = off). The clothed silhouette and normals see the clothes, not the
+    /// body, and left alone the shape grows into them.
+    pub shape_prior_weight: f64,
+    /// Sample each vertex's target normal where the vertex projects now (bilinear in the 2×2
+    /// pixels around its projection at the iteration's start), so the normal term also pulls
+    /// the body across the image; off = the normal of that pixel, fixed for the iteration.
+    pub normal_targets_follow_projection: bool,
     /// Side of the hard render that decides visibility and the outline.
     pub render_px: u32,
 }
@@ -54,15 +67,17 @@ pub struct ObjectiveOptions {
 impl Default for ObjectiveOptions {
     fn default() -> Self {
         ObjectiveOptions {
-            normal_weight: 20.0,
+            normal_weight: 80.0,
             silhouette_weight: 1.0,
             landmark_weight: 1.0,
             loose_landmark_factor: 10.0,
             landmark_smoothing_px: 1.0,
             cloth_overlap_thres: 0.5,
             body_overlap_thres: 0.0,
-            silhouette_fill_weight: 0.2,
+            silhouette_fill_weight: 0.1,
             prior_weight: 0.0,
+            shape_prior_weight: 0.0,
+            normal_targets_follow_projection: true,
             render_px: 256,
         }
     }
@@ -144,6 +159,29 @@ impl<'a> Observations<'a> {
     fn world_of_pixel_gradient(&self, g_px: [f64; 2]) -> [f64; 3] {
         let half = self.n_px as f64 / 2.0;
         [g_px[0] * half, -g_px[1] * half, 0.0]
+    }
+
+    /// The target of vertex `vertex` at world point `p` whose pixel `k` is inside `map`'s mask:
+    /// bilinear in the 2×2 pixel centres around its projection when asked and all four are
+    /// inside the mask, else the normal of pixel `k`.
+    fn normal_target(&self, map: &NormalMap, vertex: u32, p: &[f64; 3], k: usize, interpolate: bool) -> NormalTarget {
+        let at = |k: usize| map.normal_in_world[k].map(|x| x as f64);
+        let fixed = NormalTarget::constant(vertex, at(k));
+        if !interpolate {
+            return fixed;
+        }
+        let px = self.pixel_of(p);
+        let (x0, y0) = ((px[0] - 0.5).floor(), (px[1] - 0.5).floor());
+        let n = self.n_px as f64;
+        if x0 < 0.0 || y0 < 0.0 || x0 + 1.0 >= n || y0 + 1.0 >= n {
+            return fixed;
+        }
+        let k00 = y0 as usize * self.n_px + x0 as usize;
+        let ks = [k00, k00 + 1, k00 + self.n_px, k00 + self.n_px + 1];
+        if !ks.iter().all(|&k| map.mask[k]) {
+            return fixed;
+        }
+        NormalTarget { vertex, weight: 0.0, origin_px: [x0 + 0.5, y0 + 0.5], corners: ks.map(at) }
     }
 
     fn pixel_index(&self, px: [f64; 2]) -> Option<usize> {
@@ -332,11 +370,48 @@ impl Topology {
     }
 }
 
+/// A visible vertex and the clothed normals around where it projects: the target at pixel
+/// `px` is the bilinear blend of `corners` (normals at the centres `origin`, `origin + (1, 0)`,
+/// `origin + (0, 1)`, `origin + (1, 1)`), extended beyond the cell as the same polynomial so the
+/// term stays smooth while correspondences are fixed. Equal corners: a constant target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalTarget {
+    pub vertex: u32,
+    pub weight: f64,
+    pub origin_px: [f64; 2],
+    pub corners: [[f64; 3]; 4],
+}
+
+impl NormalTarget {
+    fn constant(vertex: u32, normal: [f64; 3]) -> NormalTarget {
+        NormalTarget { vertex, weight: 0.0, origin_px: [0.0; 2], corners: [normal; 4] }
+    }
+
+    /// The target normal at pixel `px` and its derivatives along x and y.
+    pub fn at(&self, px: [f64; 2]) -> ([f64; 3], [[f64; 3]; 2]) {
+        let (tx, ty) = (px[0] - self.origin_px[0], px[1] - self.origin_px[1]);
+        let [n00, n10, n01, n11] = self.corners;
+        let mut n = [0.0; 3];
+        let mut d = [[0.0; 3]; 2];
+        for c in 0..3 {
+            n[c] = (1.0 - ty) * ((1.0 - tx) * n00[c] + tx * n10[c]) + ty * ((1.0 - tx) * n01[c] + tx * n11[c]);
+            d[0][c] = (1.0 - ty) * (n10[c] - n00[c]) + ty * (n11[c] - n01[c]);
+            d[1][c] = (1.0 - tx) * (n01[c] - n00[c]) + tx * (n11[c] - n10[c]);
+        }
+        (n, d)
+    }
+
+    /// The nominal target (at the start of the iteration's cell).
+    pub fn normal(&self) -> [f64; 3] {
+        self.corners[0]
+    }
+}
+
 /// Per-iteration correspondences (see the module docs) and the rules' outcome.
 #[derive(Debug, Clone, Default)]
 pub struct Targets {
-    /// (vertex, target world normal, weight) for the front and back views together.
-    pub normals: Vec<(u32, [f64; 3], f64)>,
+    /// Visible vertices and their target normals, front and back views together.
+    pub normals: Vec<NormalTarget>,
     /// Outline vertices and their weight (their share of the outline's projected length).
     pub outline: Vec<(u32, f64)>,
     /// (outline vertex, uncovered mask boundary pixel).
@@ -390,10 +465,10 @@ impl Targets {
             }
             let n = state.world_normal(v);
             if n[2] > 0.1 && shows_vertex(front.face.face[i * r + j], v as u32) && obs.normal_front.mask[k] {
-                front_targets.push((v as u32, obs.normal_front.normal_in_world[k].map(|x| x as f64)));
+                front_targets.push(obs.normal_target(obs.normal_front, v as u32, p, k, options.normal_targets_follow_projection));
             }
             if n[2] < -0.1 && shows_vertex(back.face.face[i * r + j], v as u32) && obs.normal_back.mask[k] {
-                back_targets.push((v as u32, obs.normal_back.normal_in_world[k].map(|x| x as f64)));
+                back_targets.push(obs.normal_target(obs.normal_back, v as u32, p, k, options.normal_targets_follow_projection));
             }
         }
         // Each vertex stands for its share of the projected surface, as a pixel sum does
@@ -409,9 +484,9 @@ impl Targets {
         let mut normals = Vec::with_capacity(front_targets.len() + back_targets.len());
         for list in [front_targets, back_targets] {
             let projected = |v: u32| vertex_area[v as usize] * state.world_normal(v as usize)[2].abs();
-            let total: f64 = list.iter().map(|&(v, _)| projected(v)).sum();
+            let total: f64 = list.iter().map(|t| projected(t.vertex)).sum();
             if total > 0.0 {
-                normals.extend(list.into_iter().map(|(v, t)| (v, t, 0.5 * projected(v) / total)));
+                normals.extend(list.into_iter().map(|t| NormalTarget { weight: 0.5 * projected(t.vertex) / total, ..t }));
             }
         }
         // Outline: vertices of edges between a front- and a back-facing face that sit next to
@@ -570,20 +645,28 @@ pub fn data_terms(
     // Normals.
     let wn = options.normal_weight;
     let mut g_sums = gradient.as_ref().map(|_| vec![[0.0f64; 3]; state.world_vertices.len()]);
-    for &(v, target, w) in &targets.normals {
-        let v = v as usize;
+    for t in &targets.normals {
+        let (v, w) = (t.vertex as usize, t.weight);
         let m = state.world_normal_sums[v];
         let l = norm(&m);
         if l == 0.0 {
             continue;
         }
         let n = m.map(|x| x / l);
+        let (target, d_target) = t.at(obs.pixel_of(&state.world_vertices[v]));
         let mut g_n = [0.0; 3];
         for c in 0..3 {
             let d = n[c] - target[c];
             let s = (d * d + NORMAL_EPS * NORMAL_EPS).sqrt();
             terms.normal += wn * w * (s - NORMAL_EPS);
             g_n[c] = wn * w * d / s;
+        }
+        if let Some(g) = gradient.as_deref_mut() {
+            // Through the target: the vertex's pixel moves across the normal map.
+            let g_px = [0, 1].map(|a| -(0..3).map(|c| g_n[c] * d_target[a][c]).sum::<f64>());
+            if g_px != [0.0; 2] {
+                add3(&mut g.vertices[v], obs.world_of_pixel_gradient(g_px));
+            }
         }
         if let Some(g_sums) = g_sums.as_mut() {
             // n = m/|m|: dL/dm = (I − n nᵀ)/|m| · dL/dn.

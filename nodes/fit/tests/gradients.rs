@@ -53,10 +53,16 @@ fn every_term_matches_central_differences() {
     let names = model.joint_names();
     let joints: Vec<usize> = default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect();
     let free = FreeParams { joints, translation: true, scale: true, shape: Vec::new() };
-    let terms_to_check: [(&str, fn(&mut ObjectiveOptions)); 5] = [
-        ("normal", |o| {
+    let terms_to_check: [(&str, fn(&mut ObjectiveOptions)); 7] = [
+        ("normal, targets following the projection", |o| {
             o.silhouette_weight = 0.0;
             o.landmark_weight = 0.0;
+            o.normal_targets_follow_projection = true;
+        }),
+        ("normal, targets fixed at the start pixel", |o| {
+            o.silhouette_weight = 0.0;
+            o.landmark_weight = 0.0;
+            o.normal_targets_follow_projection = false;
         }),
         ("silhouette", |o| {
             o.normal_weight = 0.0;
@@ -78,16 +84,25 @@ fn every_term_matches_central_differences() {
             o.landmark_weight = 0.0;
             o.prior_weight = 0.3;
         }),
+        ("shape prior", |o| {
+            o.normal_weight = 0.0;
+            o.silhouette_weight = 0.0;
+            o.landmark_weight = 0.0;
+            o.shape_prior_weight = 50.0;
+        }),
     ];
     for (term, configure) in terms_to_check {
         let mut objective = ObjectiveOptions { render_px: 192, ..Default::default() };
         configure(&mut objective);
+        // The shape's data gradient is a forward difference by construction; only its prior is
+        // analytic, checked with the data terms off.
+        let shape = if objective.shape_prior_weight > 0.0 { model.shape_defaults().into_iter().map(|s| s.0).collect() } else { Vec::new() };
         let options = FitOptions {
             iterations: 1,
             learning_rate: 0.01,
             scale_learning_rate: 0.001,
             objective,
-            free: free.clone(),
+            free: FreeParams { shape, ..free.clone() },
             shape_step: 1e-4,
         };
         let problem = Problem::new(model, &start, &obs, &options);

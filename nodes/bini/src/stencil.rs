@@ -45,6 +45,11 @@ use crate::solver::{CgReport, Laplacian, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLO
 
 /// Lanes of the dot-product accumulators (independent partial sums, so the loops vectorise).
 const LANES: usize = 8;
+/// Dot products are summed per block of this many consecutive rows (in row order), then over
+/// the blocks in order; the threads' row ranges start at block boundaries, so the order does
+/// not depend on the number of threads, and a reduction reads one partial sum per block
+/// instead of one per row (fewer cache lines to fetch from the other core).
+const BLOCK_ROWS: usize = 8;
 /// A thread of the team gets at least this many cells; smaller problems use fewer threads.
 const MIN_CELLS_PER_THREAD: usize = 6_000;
 /// Chunk length of the rayon passes that copy the operator and vectors in and out (any
@@ -270,7 +275,8 @@ impl<C: Coef> StencilCg<C> {
             r: SharedVec::new(&mut self.r),
             p: self.p.iter_mut().map(|p| SharedVec::new(p)).collect(),
             q: SharedVec::new(&mut self.q),
-            partials: [0, 1].map(|_| (0..self.rows.len()).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect()),
+            partials: [0, 1]
+                .map(|_| (0..self.rows.len().div_ceil(BLOCK_ROWS)).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect()),
             barrier: SpinBarrier::new(self.parts.len()),
             go_solo: AtomicBool::new(false),
             departed: AtomicUsize::new(0),
@@ -300,22 +306,49 @@ pub(crate) fn threads_for(n_pixels: usize, available: usize) -> usize {
     (n_pixels / MIN_CELLS_PER_THREAD).clamp(1, available.max(1))
 }
 
-/// Splits the rows into `threads` contiguous ranges of about equal cell counts.
+/// Splits the rows into `threads` contiguous ranges of about equal cell counts, each starting
+/// at a block of [`BLOCK_ROWS`] rows.
 fn split_rows(rows: &[Row], threads: usize) -> Vec<Range<usize>> {
     let total: usize = rows.iter().map(|r| r.len).sum();
-    let threads = threads.clamp(1, rows.len().max(1));
+    let threads = threads.clamp(1, rows.len().div_ceil(BLOCK_ROWS).max(1));
     let mut parts = Vec::with_capacity(threads);
     let (mut begin, mut cells) = (0, 0);
     for (k, row) in rows.iter().enumerate() {
         cells += row.len;
         let t = parts.len() + 1;
-        if t < threads && cells * threads >= total * t {
+        if t < threads && (k + 1) % BLOCK_ROWS == 0 && cells * threads >= total * t {
             parts.push(begin..k + 1);
             begin = k + 1;
         }
     }
     parts.push(begin..rows.len());
     parts
+}
+
+/// Adds the sums of consecutive rows, in row order, into their block's partial sums and
+/// stores each block's when the next block starts (and at the end).
+struct BlockSums {
+    block: usize,
+    sums: (f64, f64),
+}
+
+impl BlockSums {
+    fn new(first_row: usize) -> Self {
+        BlockSums { block: first_row / BLOCK_ROWS, sums: (0.0, 0.0) }
+    }
+
+    fn add<C: Coef>(&mut self, team: &Team<'_, C>, set: usize, row: usize, sums: (f64, f64)) {
+        if row / BLOCK_ROWS != self.block {
+            team.store(set, self.block, self.sums);
+            *self = BlockSums::new(row);
+        }
+        self.sums.0 += sums.0;
+        self.sums.1 += sums.1;
+    }
+
+    fn finish<C: Coef>(self, team: &Team<'_, C>, set: usize) {
+        team.store(set, self.block, self.sums);
+    }
 }
 
 /// A vector the team's threads share: each pass writes only its own cells and reads only
@@ -438,7 +471,7 @@ struct Team<'a, C> {
     /// leader's take-over, see [`Team::work`]).
     p: Vec<SharedVec>,
     q: SharedVec,
-    /// Two partial sums per row, as f64 bits, in two sets used by turns: a set is written
+    /// Two partial sums per block of rows, as f64 bits, in two sets used by turns: a set is written
     /// again only after the next reduction's barrier, which every thread reaches after it has
     /// read the set, so one barrier per reduction suffices. (A leader that goes on alone
     /// passes no more barriers, so it first waits for the others to leave: see `departed`.)
@@ -460,12 +493,12 @@ impl<C: Coef> Team<'_, C> {
         self.rows[part.start].start..self.rows[part.end - 1].cells().end
     }
 
-    fn store(&self, set: usize, row: usize, sums: (f64, f64)) {
-        self.partials[set][row][0].store(sums.0.to_bits(), Ordering::Relaxed);
-        self.partials[set][row][1].store(sums.1.to_bits(), Ordering::Relaxed);
+    fn store(&self, set: usize, block: usize, sums: (f64, f64)) {
+        self.partials[set][block][0].store(sums.0.to_bits(), Ordering::Relaxed);
+        self.partials[set][block][1].store(sums.1.to_bits(), Ordering::Relaxed);
     }
 
-    /// Waits for the team and returns the partial sums of set `*set` added in row order;
+    /// Waits for the team and returns the partial sums of set `*set` added in block order;
     /// the next reduction uses the other set.
     fn reduce(&self, set: &mut usize, clock: &mut Clock) -> (f64, f64) {
         self.wait(clock);
@@ -535,14 +568,16 @@ impl<C: Coef> Team<'_, C> {
             // SAFETY: this pass writes only r at the own cells and reads x, which no thread
             // writes in it.
             let (x, r) = unsafe { (self.x.all(), self.r.part_mut(own.clone())) };
+            let mut blocks = BlockSums::new(part.start);
             for k in part.clone() {
                 let row = &self.rows[k];
                 let cells = row.cells();
                 let r = &mut r[cells.start - own.start..cells.end - own.start];
                 stencil_row(self.isa, row, x, coef, r);
                 let sums = initial_residual(self.isa, &self.b[cells.clone()], &coef.jacobi_inv[cells], r);
-                self.store(set, k, sums);
+                blocks.add(self, set, k, sums);
             }
+            blocks.finish(self, set);
         }
         let (b_norm_sq, mut rz) = self.reduce(&mut set, &mut clock);
         let tol_sq = self.rel_tol * self.rel_tol * b_norm_sq;
@@ -579,6 +614,7 @@ impl<C: Coef> Team<'_, C> {
                     new_direction_of(part.start - 1, p);
                 }
                 new_direction_of(part.start, p);
+                let mut blocks = BlockSums::new(part.start);
                 for k in part.clone() {
                     if k + 1 < n_rows {
                         new_direction_of(k + 1, p);
@@ -586,8 +622,9 @@ impl<C: Coef> Team<'_, C> {
                     let row = &self.rows[k];
                     let cells = row.cells();
                     let pq = stencil_row(self.isa, row, p, coef, &mut q[cells.start - base..cells.end - base]);
-                    self.store(set, k, (pq, 0.0));
+                    blocks.add(self, set, k, (pq, 0.0));
                 }
+                blocks.finish(self, set);
             }
             let (pq, _) = self.reduce(&mut set, &mut clock);
             if !(pq > 0.0) {
@@ -598,12 +635,14 @@ impl<C: Coef> Team<'_, C> {
                 // SAFETY: writes r at the own cells; reads q at the own cells, which this
                 // thread wrote.
                 let (r, q) = unsafe { (self.r.part_mut(own.clone()), self.q.all()) };
+                let mut blocks = BlockSums::new(part.start);
                 for k in part.clone() {
                     let cells = self.rows[k].cells();
                     let local = cells.start - own.start..cells.end - own.start;
                     let sums = advance(self.isa, alpha, &mut r[local], &q[cells.clone()], &coef.jacobi_inv[cells]);
-                    self.store(set, k, sums);
+                    blocks.add(self, set, k, sums);
                 }
+                blocks.finish(self, set);
             }
             // Decided before the barrier of this reduction, read by all after it.
             if iterations + 1 == STEPS_BEFORE_SOLO

@@ -28,8 +28,9 @@
 //! differs, and, with f32 coefficients (BiNI's default), the operator's rounding. The passes run on a team of
 //! threads that lives for one CG solve and meets at a
 //! spinning barrier after each pass (a rayon fork-join per pass costs more than the second
-//! core saves at these sizes). Dot products are summed per row in fixed lanes and the row sums
-//! in row order, so the result does not depend on the number of threads. The kernels are
+//! core saves at these sizes). Dot products are summed per row in fixed lanes, the row sums
+//! per block of [`BLOCK_ROWS`] rows and the block sums in order, with the threads' ranges
+//! starting at blocks, so the result does not depend on the number of threads. The kernels are
 //! compiled for AVX-512, AVX2 and the baseline and picked at run time; none uses fused
 //! multiply-adds, so all give the same bits.
 

@@ -974,19 +974,24 @@ impl CgSolver {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    /// A two-layer test operator on an irregular mask with random weights, partners on some
-    /// nodes, and a prior shift on a few.
-    fn test_operator(rows: u32, cols: u32) -> (Laplacian, Vec<NodeCoord>) {
-        let mut state = 0x9e3779b97f4a7c15u64;
-        let mut rand = move || {
+    /// Uniform numbers in [0, 1) from an xorshift generator seeded with `seed` (test data).
+    pub(crate) fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        }
+    }
+
+    /// A two-layer test operator on an irregular mask with random weights, partners on some
+    /// nodes, and a prior shift on a few.
+    fn test_operator(rows: u32, cols: u32) -> (Laplacian, Vec<NodeCoord>) {
+        let mut rand = uniform(0x9e3779b97f4a7c15);
         let inside = |r: u32, c: u32| (r * 7 + c * 3) % 11 != 0;
         let mut coords = Vec::new();
         for layer in 0..2u8 {

@@ -942,13 +942,7 @@ mod tests {
         mask[(width + 1) as usize] = true; // isolated corner pixel
         let grid = PixelGrid::new(width, height, &mask);
         let n = grid.n_pixels();
-        let mut state = 0x2545f4914f6cdd1du64;
-        let mut rand = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rand = crate::solver::tests::uniform(0x2545f4914f6cdd1d);
         let mut op = Laplacian { nbr: vec![[0; N_SLOTS]; n], weight: vec![[0.0; N_SLOTS]; n], shift: vec![0.0; n] };
         for i in 0..n {
             let nb = [grid.up[i], grid.down[i], grid.left[i], grid.right[i]];

@@ -2,11 +2,11 @@
 //! ECON_EX's side completion keeps the body only where the d-BiNI surfaces are absent.
 
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec};
-use econ_types::Mesh;
+use econ_types::{DepthKind, DepthMap, Mesh, Metrics};
 
 use crate::bvh::{TriangleBvh, TriangleDistance};
 use crate::error::GeometryError;
-use crate::topology::{remove_faces_by_vertex_mask, FaceRemoval};
+use crate::topology::{face_components, keep_faces, remove_faces_by_vertex_mask, FaceRemoval};
 
 /// Removes every face of `mesh` with a vertex closer than `distance` to any of `near`, or with
 /// a vertex whose label is in `drop_labels`. Unreferenced vertices go too.
@@ -83,9 +83,215 @@ impl Node for CutNearNode {
     }
 }
 
+/// The clothed and body depth maps [`cut_covered`] reads: world Z (larger = nearer the front
+/// camera) on the front pixel grid of ECON's orthographic frame (the image spans [-1, 1]).
+pub struct CoverMaps<'a> {
+    pub cloth_front: &'a DepthMap,
+    pub cloth_back: &'a DepthMap,
+    pub body_front: &'a DepthMap,
+    pub body_back: &'a DepthMap,
+}
+
+/// Thresholds of [`cut_covered`], in world units.
+#[derive(Debug, Clone, Copy)]
+pub struct CoverRule {
+    /// The clothed surface must lie farther than this beyond the body vertex.
+    pub margin: f64,
+    /// A body vertex counts as visible when it is within this of the body's own render.
+    pub visibility_tolerance: f64,
+    /// Also remove the pieces left that lie wholly inside the clothed volume.
+    pub drop_enclosed_pieces: bool,
+}
+
+/// What [`cut_covered`] removed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CoverReport {
+    pub n_covered_vertices: usize,
+    pub n_enclosed_pieces: usize,
+    pub n_faces_removed: usize,
+}
+
+/// Removes the body under loose clothing. A vertex goes when it is the body's visible surface
+/// from the front (back) camera and the clothed front (back) surface lies more than `margin`
+/// beyond it over the 3×3 pixels around its projection, with the other clothed surface on its
+/// far side. Body surfaces hidden by the body itself (a torso behind an arm) stay: the clothed
+/// maps do not see them either, and they fill what the 2.5D surfaces miss. Then, with
+/// `drop_enclosed_pieces`, every connected piece left whose vertices all project inside both
+/// clothed maps, more than `margin` behind the front and before the back surface, goes too
+/// (e.g. inner thighs under a skirt).
+pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result<(Mesh, CoverReport), GeometryError> {
+    let (width, height) = (maps.cloth_front.width, maps.cloth_front.height);
+    for (what, map) in [("cloth_back", maps.cloth_back), ("body_front", maps.body_front), ("body_back", maps.body_back)] {
+        if (map.width, map.height) != (width, height) {
+            return Err(GeometryError::InvalidArgument(format!(
+                "{what} is {}×{} but cloth_front is {width}×{height}",
+                map.width, map.height
+            )));
+        }
+    }
+    for (what, map) in [
+        ("cloth_front", maps.cloth_front),
+        ("cloth_back", maps.cloth_back),
+        ("body_front", maps.body_front),
+        ("body_back", maps.body_back),
+    ] {
+        if map.kind != DepthKind::WorldZ {
+            return Err(GeometryError::InvalidArgument(format!("{what} holds {:?} depths; world Z is needed", map.kind)));
+        }
+    }
+    if width != height || width == 0 {
+        return Err(GeometryError::InvalidArgument(format!("the depth maps are {width}×{height}; ECON's square frame is needed")));
+    }
+    let px_per_unit = height as f64 / 2.0;
+    let at = |map: &DepthMap, i: i64, j: i64| -> f64 {
+        if i < 0 || j < 0 || i >= width as i64 || j >= height as i64 {
+            f64::NAN
+        } else {
+            map.depth[(j as usize) * width as usize + i as usize] as f64
+        }
+    };
+    let pixel_of = |p: [f32; 3]| -> (i64, i64) {
+        let sx = px_per_unit * p[0] as f64 + width as f64 / 2.0;
+        let sy = -px_per_unit * p[1] as f64 + height as f64 / 2.0;
+        (sx.floor() as i64, sy.floor() as i64)
+    };
+    // The nearest (farthest) clothed front (back) depth over the 3×3 block; NaN when any of it
+    // is outside the clothing.
+    let block = |map: &DepthMap, i: i64, j: i64, nearest: bool| -> f64 {
+        let mut best = if nearest { f64::NEG_INFINITY } else { f64::INFINITY };
+        for dj in -1..=1 {
+            for di in -1..=1 {
+                let d = at(map, i + di, j + dj);
+                if d.is_nan() {
+                    return f64::NAN;
+                }
+                best = if nearest { best.max(d) } else { best.min(d) };
+            }
+        }
+        best
+    };
+    let mut remove = vec![false; mesh.positions.len()];
+    for (r, p) in remove.iter_mut().zip(&mesh.positions) {
+        let (i, j) = pixel_of(*p);
+        let z = p[2] as f64;
+        let (front, back) = (at(maps.cloth_front, i, j), at(maps.cloth_back, i, j));
+        if front.is_nan() || back.is_nan() {
+            continue;
+        }
+        let seen_from_front = z >= at(maps.body_front, i, j) - rule.visibility_tolerance;
+        let seen_from_back = z <= at(maps.body_back, i, j) + rule.visibility_tolerance;
+        // Comparisons with NaN are false: a vertex off the body renders stays.
+        let covered_front = seen_from_front && block(maps.cloth_front, i, j, false) > z + rule.margin && back < z;
+        let covered_back = seen_from_back && block(maps.cloth_back, i, j, true) < z - rule.margin && front > z;
+        *r = covered_front || covered_back;
+    }
+    let n_covered_vertices = remove.iter().filter(|&&r| r).count();
+    let mut cut = remove_faces_by_vertex_mask(mesh, &remove, FaceRemoval::AnyVertex)?;
+    let mut n_enclosed_pieces = 0;
+    if rule.drop_enclosed_pieces && !cut.triangles.is_empty() {
+        let enclosed_vertex: Vec<bool> = cut
+            .positions
+            .iter()
+            .map(|p| {
+                let (i, j) = pixel_of(*p);
+                let z = p[2] as f64;
+                at(maps.cloth_back, i, j) + rule.margin < z && z < at(maps.cloth_front, i, j) - rule.margin
+            })
+            .collect();
+        let (piece_of_face, n_pieces) = face_components(&cut);
+        let mut enclosed = vec![true; n_pieces];
+        for (t, &piece) in cut.triangles.iter().zip(&piece_of_face) {
+            if !t.iter().all(|&v| enclosed_vertex[v as usize]) {
+                enclosed[piece as usize] = false;
+            }
+        }
+        n_enclosed_pieces = enclosed.iter().filter(|&&e| e).count();
+        if n_enclosed_pieces > 0 {
+            let keep: Vec<bool> = piece_of_face.iter().map(|&c| !enclosed[c as usize]).collect();
+            cut = keep_faces(&cut, &keep);
+        }
+    }
+    let report = CoverReport { n_covered_vertices, n_enclosed_pieces, n_faces_removed: mesh.triangles.len() - cut.triangles.len() };
+    Ok((cut, report))
+}
+
+econ_engine::params! {
+    /// Params of `mesh.cut_covered`.
+    pub struct CutCoveredParams {
+        /// A visible body vertex goes when the clothed surface lies farther than this beyond it
+        /// (world units; 0.04 = 10 px at 512², twice ECON_EX's proximity cut).
+        margin: f64 = 0.04,
+        /// A body vertex is visible when it lies within this of the body's own render (world
+        /// units).
+        visibility_tolerance: f64 = 0.01,
+        /// Also remove the pieces left wholly between the clothed front and back surfaces, more
+        /// than `margin` from both along the view axis.
+        drop_enclosed_pieces: bool = false,
+    }
+}
+impl Params for CutCoveredParams {
+    fn validate(&self) -> Vec<ParamProblem> {
+        let mut problems = vec![];
+        for (field, value) in [("margin", self.margin), ("visibility_tolerance", self.visibility_tolerance)] {
+            if !(value.is_finite() && value >= 0.0) {
+                problems.push(ParamProblem::new(field, "must be finite and ≥ 0"));
+            }
+        }
+        problems
+    }
+}
+
+/// `mesh.cut_covered`: the body under loose clothing leaves ECON_EX's completion.
+pub struct CutCoveredNode;
+impl Node for CutCoveredNode {
+    const KIND: &'static str = "mesh.cut_covered";
+    const VERSION: u32 = 1;
+    const DOC: &'static str = "Removes the body where loose clothing covers it: vertices the body's own renders see, with \
+        the clothed d-BiNI surface more than `margin` beyond them, and the pieces left wholly inside the clothed volume \
+        (not in ECON, which keeps the legs under a skirt; measured in docs/ablation.md).";
+    type Params = CutCoveredParams;
+    fn inputs() -> Vec<PortSpec> {
+        vec![
+            PortSpec::required::<Mesh>("mesh", "the body to cut (e.g. ECON_EX's completion)"),
+            PortSpec::required::<DepthMap>("cloth_front", "clothed front depth, world Z on the front grid (d-BiNI)"),
+            PortSpec::required::<DepthMap>("cloth_back", "clothed back depth, world Z on the front grid (d-BiNI)"),
+            PortSpec::required::<DepthMap>("body_front", "the body's front render depth, world Z"),
+            PortSpec::required::<DepthMap>("body_back", "the body's back render depth, world Z on the front grid"),
+        ]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![
+            PortSpec::required::<Mesh>("mesh", "what is left"),
+            PortSpec::required::<Metrics>("stats", "n_covered_vertices, n_enclosed_pieces, n_faces_removed"),
+        ]
+    }
+    fn run(&self, _: &NodeContext<'_>, params: &CutCoveredParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
+        let mesh = inputs.get::<Mesh>("mesh")?;
+        mesh.check().map_err(NodeError::invalid)?;
+        let maps = CoverMaps {
+            cloth_front: inputs.get::<DepthMap>("cloth_front")?,
+            cloth_back: inputs.get::<DepthMap>("cloth_back")?,
+            body_front: inputs.get::<DepthMap>("body_front")?,
+            body_back: inputs.get::<DepthMap>("body_back")?,
+        };
+        let rule = CoverRule {
+            margin: params.margin,
+            visibility_tolerance: params.visibility_tolerance,
+            drop_enclosed_pieces: params.drop_enclosed_pieces,
+        };
+        let (cut, report) = cut_covered(mesh, &maps, rule).map_err(|e| NodeError::invalid(e.to_string()))?;
+        let mut stats = Metrics::default();
+        stats.insert("n_covered_vertices", report.n_covered_vertices as f64);
+        stats.insert("n_enclosed_pieces", report.n_enclosed_pieces as f64);
+        stats.insert("n_faces_removed", report.n_faces_removed as f64);
+        Ok(Outputs::new().with("mesh", cut).with("stats", stats))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::topology::concat;
 
     fn strip(z: f32, n: usize) -> Mesh {
         // A row of unit squares along x at height z.
@@ -121,5 +327,136 @@ mod tests {
         let xs: Vec<f32> = cut.triangles.iter().flat_map(|t| t.iter().map(|&v| cut.positions[v as usize][0])).collect();
         assert_eq!(cut.triangles.len(), 4, "{xs:?}");
         assert!(xs.iter().all(|&x| (1.0..=3.0).contains(&x)), "{xs:?}");
+    }
+
+    /// A `size`² grid of world-Z depths (ECON's frame: pixel (i, j) covers x ∈ [-1 + 2i/size, …],
+    /// y from the top), `value(x, y)` at the pixel centres, NaN where it returns NaN.
+    fn depth_map(size: u32, value: impl Fn(f64, f64) -> f64) -> DepthMap {
+        let mut map = DepthMap::new(size, size, DepthKind::WorldZ);
+        for j in 0..size {
+            for i in 0..size {
+                let x = -1.0 + (i as f64 + 0.5) * 2.0 / size as f64;
+                let y = 1.0 - (j as f64 + 0.5) * 2.0 / size as f64;
+                map.depth[(j * size + i) as usize] = value(x, y) as f32;
+            }
+        }
+        map
+    }
+
+    /// A flat square facing the camera at depth `z`, centred on (cx, cy), side `side`, 4×4 quads.
+    fn square(cx: f32, cy: f32, side: f32, z: f32) -> Mesh {
+        let n = 4;
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for b in 0..=n {
+            for a in 0..=n {
+                let x = cx - side / 2.0 + side * a as f32 / n as f32;
+                let y = cy - side / 2.0 + side * b as f32 / n as f32;
+                positions.push([x, y, z]);
+            }
+        }
+        for b in 0..n as u32 {
+            for a in 0..n as u32 {
+                let v = b * (n as u32 + 1) + a;
+                triangles.push([v, v + 1, v + n as u32 + 2]);
+                triangles.push([v, v + n as u32 + 2, v + n as u32 + 1]);
+            }
+        }
+        Mesh::new(positions, triangles)
+    }
+
+    /// The scene: a body "leg" (square at z = 0, x around −0.5) under a loose "skirt" whose front
+    /// lies 0.1 before and back 0.1 behind it; a body "torso" (square at z = 0, x around +0.5) in a
+    /// tight shirt 0.01 before it; and a hidden body piece (square at z = −0.05 around (0.5,
+    /// −0.5)) behind a body "arm" at z = 0.05, the cloth front 0.06 (the arm's sleeve).
+    fn scene() -> (Mesh, [DepthMap; 4]) {
+        let leg = square(-0.5, 0.5, 0.3, 0.0);
+        let torso = square(0.5, 0.5, 0.3, 0.0);
+        let hidden = square(0.5, -0.5, 0.3, -0.05);
+        let body = concat(&[&leg, &torso, &hidden]);
+        let inside = |x: f64, y: f64, cx: f64, cy: f64| (x - cx).abs() < 0.25 && (y - cy).abs() < 0.25;
+        let cloth_front = depth_map(64, |x, y| {
+            if inside(x, y, -0.5, 0.5) {
+                0.1
+            } else if inside(x, y, 0.5, 0.5) {
+                0.01
+            } else if inside(x, y, 0.5, -0.5) {
+                0.06
+            } else {
+                f64::NAN
+            }
+        });
+        let cloth_back = depth_map(64, |x, y| {
+            if inside(x, y, -0.5, 0.5) {
+                -0.1
+            } else if inside(x, y, 0.5, 0.5) || inside(x, y, 0.5, -0.5) {
+                -0.2
+            } else {
+                f64::NAN
+            }
+        });
+        // The body's renders: the arm hides the piece behind it from the front.
+        let body_front = depth_map(64, |x, y| {
+            if inside(x, y, -0.5, 0.5) || inside(x, y, 0.5, 0.5) {
+                0.0
+            } else if inside(x, y, 0.5, -0.5) {
+                0.05
+            } else {
+                f64::NAN
+            }
+        });
+        let body_back = depth_map(64, |x, y| {
+            if inside(x, y, -0.5, 0.5) {
+                -0.02
+            } else if inside(x, y, 0.5, 0.5) || inside(x, y, 0.5, -0.5) {
+                -0.15
+            } else {
+                f64::NAN
+            }
+        });
+        (body, [cloth_front, cloth_back, body_front, body_back])
+    }
+
+    fn maps(m: &[DepthMap; 4]) -> CoverMaps<'_> {
+        CoverMaps { cloth_front: &m[0], cloth_back: &m[1], body_front: &m[2], body_back: &m[3] }
+    }
+
+    const RULE: CoverRule = CoverRule { margin: 0.04, visibility_tolerance: 0.01, drop_enclosed_pieces: false };
+
+    #[test]
+    fn the_body_under_loose_clothing_goes_and_tight_or_hidden_body_stays() {
+        let (body, m) = scene();
+        let (cut, report) = cut_covered(&body, &maps(&m), RULE).unwrap();
+        // The leg square is 25 vertices, all covered; the torso's and the hidden piece's 50 stay.
+        assert_eq!(report.n_covered_vertices, 25);
+        assert_eq!(report.n_enclosed_pieces, 0);
+        assert_eq!(report.n_faces_removed, 32);
+        assert_eq!(cut.positions.len(), 50);
+        assert!(cut.positions.iter().all(|p| p[0] > 0.0), "only the leg (x < 0) goes");
+        // A margin beyond the skirt's 0.1 keeps the leg too.
+        let (kept, report) = cut_covered(&body, &maps(&m), CoverRule { margin: 0.11, ..RULE }).unwrap();
+        assert_eq!((kept.triangles.len(), report.n_covered_vertices), (body.triangles.len(), 0));
+    }
+
+    #[test]
+    fn enclosed_pieces_go_only_when_asked() {
+        let (body, m) = scene();
+        // The hidden piece lies 0.11 behind the sleeve and 0.15 before the back: enclosed.
+        let (cut, report) = cut_covered(&body, &maps(&m), CoverRule { drop_enclosed_pieces: true, ..RULE }).unwrap();
+        assert_eq!(report.n_enclosed_pieces, 1);
+        assert_eq!(cut.positions.len(), 25);
+        assert!(cut.positions.iter().all(|p| p[1] > 0.0 && p[0] > 0.0), "only the torso stays");
+    }
+
+    #[test]
+    fn mismatched_or_non_world_maps_are_errors() {
+        let (body, mut m) = scene();
+        m[3] = DepthMap::new(32, 32, DepthKind::WorldZ);
+        let e = cut_covered(&body, &maps(&m), RULE).unwrap_err().to_string();
+        assert!(e.contains("body_back is 32×32"), "{e}");
+        let (_, mut m) = scene();
+        m[1].kind = DepthKind::AxialPx;
+        let e = cut_covered(&body, &maps(&m), RULE).unwrap_err().to_string();
+        assert!(e.contains("cloth_back") && e.contains("world Z"), "{e}");
     }
 }

@@ -27,6 +27,7 @@ pub fn register_nodes(registry: &mut NodeRegistry) -> Result<(), RegistryError> 
     registry.register(SmoothNode)?;
     registry.register(ConcatNode)?;
     registry.register(crate::cut::CutNearNode)?;
+    registry.register(crate::cut::CutCoveredNode)?;
     registry.register(crate::swap::SwapPartsNode)?;
     registry.register(crate::register::RegisterNode)?;
     registry.register(MarchingCubesNode)?;

@@ -552,11 +552,22 @@ pub struct DbiniWeights {
     /// `λ_d / (1 + r_i²/σ²)`, so the body stops pulling where the integrated surface lies far
     /// from it (loose garments) and pulls as before where it is close (tight clothes).
     pub prior_robust_px: f64,
+    /// The silhouette term holds only on the boundary pixels where both normals have
+    /// |n_z| ≤ this: occluding contours, where a smooth surface turns away from the view and
+    /// its front and back meet. 1 = every boundary pixel (ECON), also a skirt's hem or a
+    /// sleeve's cuff, whose front and back are apart by the garment's opening.
+    pub silhouette_max_normal_z: f64,
 }
 
 impl Default for DbiniWeights {
     fn default() -> Self {
-        DbiniWeights { lambda_depth: 1e-4, lambda_silhouette: 1e-6, lambda_back_normal: 1.0, prior_robust_px: 0.0 }
+        DbiniWeights {
+            lambda_depth: 1e-4,
+            lambda_silhouette: 1e-6,
+            lambda_back_normal: 1.0,
+            prior_robust_px: 0.0,
+            silhouette_max_normal_z: 1.0,
+        }
     }
 }
 
@@ -582,13 +593,30 @@ pub fn dbini(
             return Err(IntegrationError::InvalidInput("depth prior does not cover the mask pixels".into()));
         }
     }
-    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal, prior_robust_px } = *lambdas;
-    for (name, v) in [("λ_d", lambda_depth), ("λ_s", lambda_silhouette), ("λ_nB", lambda_back_normal), ("σ_prior", prior_robust_px)] {
+    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal, prior_robust_px, silhouette_max_normal_z } =
+        *lambdas;
+    for (name, v) in [
+        ("λ_d", lambda_depth),
+        ("λ_s", lambda_silhouette),
+        ("λ_nB", lambda_back_normal),
+        ("σ_prior", prior_robust_px),
+        ("silhouette_max_normal_z", silhouette_max_normal_z),
+    ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(IntegrationError::InvalidInput(format!("{name} must be finite and ≥ 0")));
         }
     }
-    let boundary = grid.boundary();
+    // Orthographic: the fields' ñz is the normal's z (unit normals).
+    let boundary: Vec<bool> = grid
+        .boundary()
+        .into_iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let grazing = silhouette_max_normal_z >= 1.0
+                || (front.nz_vertical[i].abs() <= silhouette_max_normal_z && back.nz_vertical[i].abs() <= silhouette_max_normal_z);
+            b && grazing
+        })
+        .collect();
     let (mut op, coords) = structure(grid, 2, Some(&boundary));
     for i in 0..n {
         if boundary[i] {

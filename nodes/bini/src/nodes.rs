@@ -375,6 +375,9 @@ econ_engine::params! {
         lambda_depth: f64 = 1e-4,
         /// λ_s: weight of front/back agreement on the silhouette ∂Ω_n.
         lambda_silhouette: f64 = 1e-6,
+        /// The silhouette term holds only where both normals of a boundary pixel have |n_z| at or below this
+        /// (occluding contours, not a skirt's hem or a cuff, whose front and back are apart); 1 = all of ∂Ω_n (ECON).
+        silhouette_max_normal_z: f64 = 1.0,
         /// λ_nB: weight of the back normal term (energy only, as ECON).
         lambda_back_normal: f64 = 1.0,
         /// Prior inflation in world units: front prior moved toward the camera, back prior away (ECON: 0.02).
@@ -408,6 +411,7 @@ impl Params for DbiniParams {
         let mut p = settings_problems(self.k, self.max_iter, self.tol, self.cg_tol, self.cg_max_iter);
         non_negative(&mut p, "lambda_depth", self.lambda_depth);
         non_negative(&mut p, "lambda_silhouette", self.lambda_silhouette);
+        non_negative(&mut p, "silhouette_max_normal_z", self.silhouette_max_normal_z);
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
         non_negative(&mut p, "prior_robust_scale", self.prior_robust_scale);
@@ -527,6 +531,7 @@ impl Node for DbiniNode {
         let lambdas = DbiniWeights {
             lambda_depth: params.lambda_depth,
             lambda_silhouette: params.lambda_silhouette,
+            silhouette_max_normal_z: params.silhouette_max_normal_z,
             lambda_back_normal: params.lambda_back_normal,
             prior_robust_px: params.prior_robust_scale * world_scale,
         };

@@ -305,3 +305,23 @@ fn robust_prior_keeps_tight_surfaces_and_lets_loose_ones_leave_the_body() {
     assert!(robust_loose.mae_abs < 0.75 * quadratic_loose.mae_abs, "{} vs {}", robust_loose.mae_abs, quadratic_loose.mae_abs);
     assert!(robust_loose.mae_free < 0.75 * quadratic_loose.mae_free, "{} vs {}", robust_loose.mae_free, quadratic_loose.mae_free);
 }
+
+#[test]
+fn the_silhouette_term_can_be_limited_to_occluding_contours() {
+    let s = synthetic(false);
+    let solve = |lambda_silhouette: f64, silhouette_max_normal_z: f64| {
+        let w = DbiniWeights { lambda_silhouette, silhouette_max_normal_z, ..DbiniWeights::default() };
+        dbini(&s.grid, &s.front, &s.back, &s.prior_front, &s.prior_back, &w, &econ_settings(), &mut no_monitor()).unwrap().z
+    };
+    let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let none = solve(0.0, 1.0);
+    // No boundary normal has |n_z| ≤ 0 (the nodes reject n_z = 0): no silhouette term at all.
+    assert!(same(&solve(1e-3, 0.0), &none), "a threshold of 0 must switch the term off");
+    // 1 keeps every boundary pixel (ECON); 0.3 keeps only some of them, so it differs from both.
+    let all = solve(1e-3, 1.0);
+    let contours = solve(1e-3, 0.3);
+    assert!(!same(&all, &none));
+    assert!(!same(&contours, &none) && !same(&contours, &all), "0.3 must keep a strict, non-empty part of ∂Ω");
+    // The default is ECON's term on all of ∂Ω.
+    assert_eq!(DbiniWeights::default().silhouette_max_normal_z, 1.0);
+}

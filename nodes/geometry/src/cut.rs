@@ -121,20 +121,18 @@ pub struct CoverReport {
 /// (e.g. inner thighs under a skirt).
 pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result<(Mesh, CoverReport), GeometryError> {
     let (width, height) = (maps.cloth_front.width, maps.cloth_front.height);
-    for (what, map) in [("cloth_back", maps.cloth_back), ("body_front", maps.body_front), ("body_back", maps.body_back)] {
-        if (map.width, map.height) != (width, height) {
-            return Err(GeometryError::InvalidArgument(format!(
-                "{what} is {}×{} but cloth_front is {width}×{height}",
-                map.width, map.height
-            )));
-        }
-    }
     for (what, map) in [
         ("cloth_front", maps.cloth_front),
         ("cloth_back", maps.cloth_back),
         ("body_front", maps.body_front),
         ("body_back", maps.body_back),
     ] {
+        if (map.width, map.height) != (width, height) {
+            return Err(GeometryError::InvalidArgument(format!(
+                "{what} is {}×{} but cloth_front is {width}×{height}",
+                map.width, map.height
+            )));
+        }
         if map.kind != DepthKind::WorldZ {
             return Err(GeometryError::InvalidArgument(format!("{what} holds {:?} depths; world Z is needed", map.kind)));
         }

@@ -2,7 +2,8 @@
 //! ECON_EX's side completion keeps the body only where the d-BiNI surfaces are absent.
 
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec};
-use econ_types::{DepthKind, DepthMap, Mesh, Metrics};
+use econ_render::{ScreenMap, Viewpoint};
+use econ_types::{Camera, DepthKind, DepthMap, Mesh, Metrics};
 
 use crate::bvh::{TriangleBvh, TriangleDistance};
 use crate::error::GeometryError;
@@ -140,7 +141,9 @@ pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result
     if width != height || width == 0 {
         return Err(GeometryError::InvalidArgument(format!("the depth maps are {width}×{height}; ECON's square frame is needed")));
     }
-    let px_per_unit = height as f64 / 2.0;
+    // The renders' own front view of ECON's frame, so a vertex lands on the pixel that drew it.
+    let screen = ScreenMap::new(&Camera::orthographic(width), Viewpoint::Front)
+        .map_err(|e| GeometryError::InvalidArgument(format!("the depth maps' frame: {e}")))?;
     let at = |map: &DepthMap, i: i64, j: i64| -> f64 {
         if i < 0 || j < 0 || i >= width as i64 || j >= height as i64 {
             f64::NAN
@@ -149,9 +152,8 @@ pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result
         }
     };
     let pixel_of = |p: [f32; 3]| -> (i64, i64) {
-        let sx = px_per_unit * p[0] as f64 + width as f64 / 2.0;
-        let sy = -px_per_unit * p[1] as f64 + height as f64 / 2.0;
-        (sx.floor() as i64, sy.floor() as i64)
+        let v = screen.project(p);
+        (v.sx.floor() as i64, v.sy.floor() as i64)
     };
     // The nearest (farthest) clothed front (back) depth over the 3×3 block; NaN when any of it
     // is outside the clothing.
@@ -372,46 +374,26 @@ mod tests {
         let torso = square(0.5, 0.5, 0.3, 0.0);
         let hidden = square(0.5, -0.5, 0.3, -0.05);
         let body = concat(&[&leg, &torso, &hidden]);
-        let inside = |x: f64, y: f64, cx: f64, cy: f64| (x - cx).abs() < 0.25 && (y - cy).abs() < 0.25;
-        let cloth_front = depth_map(64, |x, y| {
-            if inside(x, y, -0.5, 0.5) {
-                0.1
-            } else if inside(x, y, 0.5, 0.5) {
-                0.01
-            } else if inside(x, y, 0.5, -0.5) {
-                0.06
-            } else {
-                f64::NAN
-            }
-        });
-        let cloth_back = depth_map(64, |x, y| {
-            if inside(x, y, -0.5, 0.5) {
-                -0.1
-            } else if inside(x, y, 0.5, 0.5) || inside(x, y, 0.5, -0.5) {
-                -0.2
-            } else {
-                f64::NAN
-            }
-        });
-        // The body's renders: the arm hides the piece behind it from the front.
-        let body_front = depth_map(64, |x, y| {
-            if inside(x, y, -0.5, 0.5) || inside(x, y, 0.5, 0.5) {
-                0.0
-            } else if inside(x, y, 0.5, -0.5) {
-                0.05
-            } else {
-                f64::NAN
-            }
-        });
-        let body_back = depth_map(64, |x, y| {
-            if inside(x, y, -0.5, 0.5) {
-                -0.02
-            } else if inside(x, y, 0.5, 0.5) || inside(x, y, 0.5, -0.5) {
-                -0.15
-            } else {
-                f64::NAN
-            }
-        });
+        // One depth per region (leg, torso, hidden piece), NaN elsewhere.
+        let regions = |[leg, torso, hidden]: [f64; 3]| {
+            let inside = |x: f64, y: f64, cx: f64, cy: f64| (x - cx).abs() < 0.25 && (y - cy).abs() < 0.25;
+            depth_map(64, move |x, y| {
+                if inside(x, y, -0.5, 0.5) {
+                    leg
+                } else if inside(x, y, 0.5, 0.5) {
+                    torso
+                } else if inside(x, y, 0.5, -0.5) {
+                    hidden
+                } else {
+                    f64::NAN
+                }
+            })
+        };
+        let cloth_front = regions([0.1, 0.01, 0.06]);
+        let cloth_back = regions([-0.1, -0.2, -0.2]);
+        // The body's renders: the arm (0.05) hides the piece behind it from the front.
+        let body_front = regions([0.0, 0.0, 0.05]);
+        let body_back = regions([-0.02, -0.15, -0.15]);
         (body, [cloth_front, cloth_back, body_front, body_back])
     }
 

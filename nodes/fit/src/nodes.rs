@@ -300,10 +300,7 @@ pub struct BodyFitNode;
 impl Node for BodyFitNode {
     const KIND: &'static str = "body.fit";
     // 2: normal targets follow the projection, normal weight 80, fill weight 0.1, shape fixed.
-    // 3: no change in the code; some caches held VERSION 2 outputs written by intermediate
-    //    builds of VERSION 2 (seed 0's fitted body differed from a clean checkout's), so the
-    //    number moves to retire them.
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Refines an estimated body (Anny or SMPL-X) against the clothed normal maps, the person mask and \
         optional 2D landmarks (ECON Eq. 1): Adam/AMSGrad with a plateau schedule over per-joint rotations, translation, \
         scale (and shape, when freed); per-iteration correspondences from a hard render, analytic gradients through skinning. \

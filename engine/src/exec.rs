@@ -189,7 +189,9 @@ pub fn compute_key(
     salt: &Digest,
 ) -> Digest {
     let mut h = blake3::Hasher::new();
-    h.update(b"econ-node-key/1\0");
+    // Schema 2 (2026-12-15): JSON artifacts decode exactly since then; schema-1 caches may
+    // hold outputs computed from a body decoded one ulp off, so their keys retire.
+    h.update(b"econ-node-key/2\0");
     h.update(kind.as_bytes());
     h.update(b"\0");
     h.update(&version.to_le_bytes());
@@ -549,6 +551,11 @@ fn execute(ctx: &Ctx<'_>, i: usize, prepared: &Prepared) -> Result<(Values, KeyR
             }
             Some(v) => {
                 let blob = frame_blob(v.as_ref());
+                // A node downstream of this one reads `v` from memory in this run and the
+                // decoded blob in a later one, under the same key: the two must be the same
+                // value. Debug builds (all tests) check that the encoding round-trips.
+                #[cfg(debug_assertions)]
+                check_round_trip(ctx.registry, spec.artifact, &blob)?;
                 let digest = Digest::of(&blob);
                 ctx.store.put_blob(&digest, &blob).map_err(|e| e.to_string())?;
                 record.outputs.insert(spec.name.to_string(), (spec.artifact.to_string(), digest));
@@ -557,6 +564,19 @@ fn execute(ctx: &Ctx<'_>, i: usize, prepared: &Prepared) -> Result<(Values, KeyR
     }
     ctx.store.put_record(&prepared.key, &record).map_err(|e| e.to_string())?;
     Ok((values, record))
+}
+
+/// Decodes a freshly framed blob and frames it again: different bytes mean the artifact type
+/// loses information in its encoding, so cached and in-memory inputs would differ.
+#[cfg(debug_assertions)]
+fn check_round_trip(registry: &NodeRegistry, type_name: &str, blob: &[u8]) -> Result<(), String> {
+    let (_, payload) = unframe_blob(blob).map_err(|e| format!("internal error: own blob of `{type_name}` is unreadable: {e}"))?;
+    let info = registry.artifact(type_name).ok_or_else(|| format!("artifact type `{type_name}` is not registered"))?;
+    let decoded = (info.decode)(payload).map_err(|e| format!("internal error: `{type_name}` does not decode its own encoding: {e}"))?;
+    if frame_blob(decoded.as_ref()) != blob {
+        return Err(format!("internal error: `{type_name}` changes when encoded and decoded (cached inputs would differ from in-memory ones)"));
+    }
+    Ok(())
 }
 
 /// Writes the plan's outputs into `out_dir` as `<name>.<ext>` (atomic renames). Values come

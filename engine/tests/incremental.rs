@@ -276,3 +276,71 @@ fn a_snapshot_loader_serves_the_text_it_first_read_even_after_the_file_changes()
     assert_eq!(loader.load(&other).unwrap(), "(nodes: { })");
     assert!(loader.load(&dir.path().join("missing.ron")).is_err());
 }
+
+/// An artifact whose decoder rounds to f32 (as serde_json's default float parser was one ulp
+/// off): a node reading it from the cache would see another number than one reading it from
+/// memory under the same key.
+mod lossy {
+    use econ_engine::{ArtifactType, DecodeError, Decoder, Encoder, ExportError, Inputs, Node, NodeContext, NodeError, Outputs, PortSpec};
+
+    #[derive(Debug)]
+    pub struct Lossy(pub f64);
+    impl econ_engine::Artifact for Lossy {
+        fn type_name(&self) -> &'static str {
+            Self::TYPE_NAME
+        }
+        fn encode(&self, out: &mut Encoder) {
+            out.f64(self.0)
+        }
+        fn export(&self, _: &std::path::Path, format: &str) -> Result<(), ExportError> {
+            Err(ExportError::unsupported::<Self>(format))
+        }
+        fn as_any(&self) -> &dyn std::any::Any {
+            self
+        }
+    }
+    impl ArtifactType for Lossy {
+        const TYPE_NAME: &'static str = "lossy";
+        const DOC: &'static str = "a number stored as f32 (test)";
+        const EXPORT_FORMATS: &'static [&'static str] = &[];
+        fn decode(d: &mut Decoder<'_>) -> Result<Self, DecodeError> {
+            Ok(Lossy(d.f64()? as f32 as f64))
+        }
+    }
+
+    pub struct MakeLossy;
+    impl Node for MakeLossy {
+        const KIND: &'static str = "test.lossy";
+        const VERSION: u32 = 1;
+        const DOC: &'static str = "Wraps a number into a lossy artifact.";
+        type Params = econ_engine::testing::ScaleParams;
+        fn inputs() -> Vec<PortSpec> {
+            vec![PortSpec::required::<econ_engine::testing::Number>("x", "a number")]
+        }
+        fn outputs() -> Vec<PortSpec> {
+            vec![PortSpec::required::<Lossy>("y", "the same number, lossy")]
+        }
+        fn run(&self, _: &NodeContext<'_>, p: &Self::Params, inputs: &Inputs) -> Result<Outputs, NodeError> {
+            Ok(Outputs::new().with("y", Lossy(inputs.get::<econ_engine::testing::Number>("x")?.0 * p.factor)))
+        }
+    }
+}
+
+/// The check runs in debug builds, the profile of `cargo test`.
+#[cfg(debug_assertions)]
+#[test]
+fn an_artifact_that_does_not_survive_its_encoding_fails_its_node_in_tests() {
+    let b = Bench::new(
+        r#"(nodes: {
+            "a": (kind: "toy.const", params: (value: 0.1)),
+            "l": (kind: "test.lossy", params: (factor: 1.0), inputs: { x: "a.value" }),
+        })"#,
+    );
+    let mut registry = testing::registry().unwrap();
+    registry.register_artifact::<lossy::Lossy>().unwrap();
+    registry.register(lossy::MakeLossy).unwrap();
+    let r = b.run_with(&registry, &[], RunOptions { jobs: 1, ..Default::default() });
+    let error = r.node("l").unwrap().error.clone().unwrap_or_default();
+    assert!(error.contains("`lossy` changes when encoded and decoded"), "{error}");
+    assert_eq!(r.node("a").unwrap().status, NodeStatus::Ran);
+}

@@ -110,3 +110,51 @@ json_artifact!(
     "keypoints",
     "named 3D keypoints (metres, frame named inside) with optional 2D pixels and confidence"
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use econ_engine::Artifact;
+
+    /// Decoding must give back the very numbers that were encoded: a node downstream of a
+    /// cached body reads the decoded value, one downstream of a fresh body the in-memory one,
+    /// under the same cache key. (serde_json's default float parser is off by one ulp on some
+    /// 17-digit inputs; the fit amplified that into a different fitted body in sweeps.)
+    #[test]
+    fn bodies_decode_to_the_same_bits() {
+        // A deterministic spread of awkward doubles: full 17-digit mantissas over many scales.
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let unit = (state >> 11) as f64 / (1u64 << 53) as f64;
+            (unit - 0.5) * 10f64.powi((state % 9) as i32 - 4)
+        };
+        let mut params = BodyParams::default();
+        for i in 0..200 {
+            params.shape.insert(format!("s{i}"), next());
+            params.pose_rotvecs_rad.insert(format!("j{i}"), [next(), next(), next()]);
+        }
+        params.root_translation_m = [next(), next(), next()];
+        params.scale = 1.0 + next();
+        let body = Body {
+            model_id: "test".into(),
+            params,
+            left_hand_pca: (0..50).map(|_| next()).collect(),
+            right_hand_pca: vec![],
+            flat_hand_mean: false,
+            frame: BodyFrame::World,
+            joint_names: (0..300).map(|i| format!("j{i}")).collect(),
+            joint_parents: (0..300).map(|i| i - 1).collect(),
+            joints_m: (0..300).map(|_| [next(), next(), next()]).collect(),
+        };
+        let mut enc = Encoder::new();
+        body.encode(&mut enc);
+        let decoded = Body::decode(&mut Decoder::new(&enc.bytes)).unwrap();
+        for (a, b) in body.joints_m.iter().flatten().zip(decoded.joints_m.iter().flatten()) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{a:e} decoded as {b:e}");
+        }
+        assert_eq!(decoded, body);
+    }
+}

@@ -1,6 +1,6 @@
-//! One `body.fit` (50 iterations, ECON's setting) at 512² on a synthetic subject, both cores.
-//! Goal (issue 10): ≤ 2 s per fit on the 2-core dev machine (ECON: 50 iterations at ~1.1 it/s
-//! on a GPU). Also one iteration's pieces: the state, the correspondences, the gradient.
+//! One `body.fit` at 512² on a synthetic subject, both cores, with the node's defaults (100
+//! iterations, the shape fixed) and with ECON's 50 iterations. Goal (issue 10): ≤ 2 s per fit
+//! on the 2-core dev machine (ECON: 50 iterations at ~1.1 it/s on a GPU). Also one iteration's pieces: the state, the correspondences, the gradient.
 
 use std::sync::OnceLock;
 
@@ -41,10 +41,10 @@ fn case() -> &'static Case {
     })
 }
 
-fn options(model: &AnnyModel) -> FitOptions {
+fn options(model: &AnnyModel, iterations: u32) -> FitOptions {
     let names = model.joint_names();
     FitOptions {
-        iterations: 50,
+        iterations,
         learning_rate: 0.01,
         scale_learning_rate: 0.001,
         objective: ObjectiveOptions::default(),
@@ -52,17 +52,17 @@ fn options(model: &AnnyModel) -> FitOptions {
             joints: default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect(),
             translation: true,
             scale: true,
-            shape: model.shape_defaults().into_iter().map(|s| s.0).collect(),
+            shape: vec![],
         },
         shape_step: 1e-4,
     }
 }
 
-#[divan::bench(sample_count = 3)]
-fn body_fit_50_iterations_512(bencher: divan::Bencher) {
+#[divan::bench(args = [100, 50], sample_count = 3)]
+fn body_fit_512(bencher: divan::Bencher, iterations: u32) {
     let c = case();
     let model = AnnyModel::embedded().unwrap();
-    let options = options(model);
+    let options = options(model, iterations);
     let obs = Observations::new(&c.subject.front.normal, &c.subject.back.normal, &c.subject.front.mask, c.landmarks.clone()).unwrap();
     bencher.bench(|| fit_body(model, &c.estimate.params, &obs, &options, &mut |_, _| Ok(())).unwrap());
 }
@@ -71,7 +71,7 @@ fn body_fit_50_iterations_512(bencher: divan::Bencher) {
 fn one_iteration_parts(bencher: divan::Bencher) {
     let c = case();
     let model = AnnyModel::embedded().unwrap();
-    let options = options(model);
+    let options = options(model, 1);
     let obs = Observations::new(&c.subject.front.normal, &c.subject.back.normal, &c.subject.front.mask, c.landmarks.clone()).unwrap();
     let problem = Problem::new(model, &c.estimate.params, &obs, &options);
     bencher.bench(|| problem.evaluate(&problem.x0, None).unwrap());

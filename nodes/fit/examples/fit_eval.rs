@@ -120,7 +120,7 @@ fn main() {
             let joints = default_body_joints(model).iter().map(|j| names.iter().position(|n| n == j).unwrap()).collect();
             let defaults = ObjectiveOptions::default();
             let options = FitOptions {
-                iterations: env("ITERS", 50.0) as u32,
+                iterations: env("ITERS", 100.0) as u32,
                 learning_rate: env("LR", 0.01),
                 scale_learning_rate: env("SLR", 0.001),
                 objective: ObjectiveOptions {

@@ -9,7 +9,7 @@
 //! - [`objective`]: the loss terms over body vertices with per-iteration correspondences from a
 //!   hard render, and the analytic gradient through linear blend skinning
 //!   ([`econ_body::FitPieces`]).
-//! - [`fit`]: ECON's optimiser loop (Adam/AMSGrad, plateau schedule, 50 iterations).
+//! - [`fit`]: ECON's optimiser loop (Adam/AMSGrad, plateau schedule, fixed iteration count).
 //! - [`nodes`]: the engine nodes.
 //!
 //! **Architecture invariant:** the fitter sees a body only through [`econ_body::BodyModel`]

@@ -149,8 +149,9 @@ impl ArtifactType for LossCurve {
 econ_engine::params! {
     /// Params of `body.fit` (ECON's defaults where ECON has the setting).
     pub struct BodyFitParams {
-        /// Optimiser iterations (ECON: 50, no early stop).
-        iterations: u32 = 50,
+        /// Optimiser iterations, no early stop (ECON: 50; 100 here: over 20 synthetic subjects
+        /// the silhouette IoU with the GT body goes 0.966 → 0.972, docs/body_fit.md).
+        iterations: u32 = 100,
         /// Adam learning rate of rotation vectors (rad), translation (m) and shape (ECON: 1e-2).
         learning_rate: f64 = 0.01,
         /// Adam learning rate of the crop scale (ECON keeps the scale fixed: put "scale" out of `free`).

@@ -80,7 +80,7 @@ fn fitting_recovers_most_of_the_estimator_error() {
         assert!(xy1 < 0.7 * xy0, "{family:?} {seed}: image-plane joint error {xy0:.2} → {xy1:.2} cm");
         assert!(i1 > i0 + 0.1, "{family:?} {seed}: IoU {i0:.3} → {i1:.3}");
         let curve = outputs.get::<LossCurve>("loss_curve").unwrap();
-        assert_eq!(curve.rows.len(), 50);
+        assert_eq!(curve.rows.len(), 100, "the default iteration count");
         let (first, last) = (curve.rows[0].total, curve.rows.last().unwrap().total);
         println!("  loss {first:.3} → {last:.3}");
         assert!(last < 0.8 * first, "the loss must fall: {first} → {last}");

@@ -12,6 +12,7 @@ mod vec3;
 pub mod bvh;
 pub mod cut;
 pub mod decimate;
+pub mod hem;
 pub mod marching_cubes;
 pub mod metrics;
 pub mod nodes;

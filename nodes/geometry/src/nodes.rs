@@ -28,6 +28,7 @@ pub fn register_nodes(registry: &mut NodeRegistry) -> Result<(), RegistryError> 
     registry.register(ConcatNode)?;
     registry.register(crate::cut::CutNearNode)?;
     registry.register(crate::cut::CutCoveredNode)?;
+    registry.register(crate::hem::HemFloorNode)?;
     registry.register(crate::swap::SwapPartsNode)?;
     registry.register(crate::register::RegisterNode)?;
     registry.register(MarchingCubesNode)?;
@@ -222,12 +223,12 @@ impl Node for SmoothNode {
     }
 }
 
-/// `mesh.concat`: joins up to four meshes.
+/// `mesh.concat`: joins up to five meshes.
 pub struct ConcatNode;
 impl Node for ConcatNode {
     const KIND: &'static str = "mesh.concat";
     const VERSION: u32 = 1;
-    const DOC: &'static str = "Concatenates meshes a, b (and optional c, d); attributes are kept when every input has them.";
+    const DOC: &'static str = "Concatenates meshes a, b (and optional c, d, e); attributes are kept when every input has them.";
     type Params = NoParams;
     fn inputs() -> Vec<PortSpec> {
         vec![
@@ -235,6 +236,7 @@ impl Node for ConcatNode {
             PortSpec::required::<Mesh>("b", "second mesh"),
             PortSpec::optional::<Mesh>("c", "third mesh"),
             PortSpec::optional::<Mesh>("d", "fourth mesh"),
+            PortSpec::optional::<Mesh>("e", "fifth mesh"),
         ]
     }
     fn outputs() -> Vec<PortSpec> {
@@ -242,7 +244,7 @@ impl Node for ConcatNode {
     }
     fn run(&self, _: &NodeContext<'_>, _: &NoParams, inputs: &Inputs) -> Result<Outputs, NodeError> {
         let mut meshes = vec![inputs.get::<Mesh>("a")?, inputs.get::<Mesh>("b")?];
-        for port in ["c", "d"] {
+        for port in ["c", "d", "e"] {
             if let Some(m) = inputs.get_optional::<Mesh>(port)? {
                 meshes.push(m);
             }

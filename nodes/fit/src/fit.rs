@@ -1,6 +1,6 @@
 //! The fitting loop: ECON's optimiser (Adam with AMSGrad, lr 1e-2, ReduceLROnPlateau with
-//! factor 0.5, patience 5, min lr 1e-5, a fixed iteration count, no early stop; ECON runs 50, the node 100) over the free body
-//! parameters, with the objective of [`crate::objective`].
+//! factor 0.5, patience 5, min lr 1e-5, a fixed iteration count, no early stop; ECON runs 50,
+//! the node 100) over the free body parameters, with the objective of [`crate::objective`].
 
 use econ_body::{BodyModel, BodyParams};
 use rayon::prelude::*;

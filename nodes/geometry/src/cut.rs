@@ -84,6 +84,30 @@ impl Node for CutNearNode {
     }
 }
 
+/// Checks named depth maps for the front pixel grid of ECON's square orthographic frame: all
+/// the size of the first, square and non-empty, holding world Z. Returns the side in pixels.
+pub(crate) fn check_front_grid_maps(maps: &[(&str, &DepthMap)]) -> Result<u32, GeometryError> {
+    let Some(&(first, reference)) = maps.first() else {
+        return Err(GeometryError::InvalidArgument("no depth maps".into()));
+    };
+    let (width, height) = (reference.width, reference.height);
+    for &(what, map) in maps {
+        if (map.width, map.height) != (width, height) {
+            return Err(GeometryError::InvalidArgument(format!(
+                "{what} is {}×{} but {first} is {width}×{height}",
+                map.width, map.height
+            )));
+        }
+        if map.kind != DepthKind::WorldZ {
+            return Err(GeometryError::InvalidArgument(format!("{what} holds {:?} depths; world Z is needed", map.kind)));
+        }
+    }
+    if width != height || width == 0 {
+        return Err(GeometryError::InvalidArgument(format!("the depth maps are {width}×{height}; ECON's square frame is needed")));
+    }
+    Ok(width)
+}
+
 /// The clothed and body depth maps [`cut_covered`] reads: world Z (larger = nearer the front
 /// camera) on the front pixel grid of ECON's orthographic frame (the image spans [-1, 1]).
 pub struct CoverMaps<'a> {
@@ -121,26 +145,13 @@ pub struct CoverReport {
 /// clothed maps, more than `margin` behind the front and before the back surface, goes too
 /// (e.g. inner thighs under a skirt).
 pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result<(Mesh, CoverReport), GeometryError> {
-    let (width, height) = (maps.cloth_front.width, maps.cloth_front.height);
-    for (what, map) in [
+    let width = check_front_grid_maps(&[
         ("cloth_front", maps.cloth_front),
         ("cloth_back", maps.cloth_back),
         ("body_front", maps.body_front),
         ("body_back", maps.body_back),
-    ] {
-        if (map.width, map.height) != (width, height) {
-            return Err(GeometryError::InvalidArgument(format!(
-                "{what} is {}×{} but cloth_front is {width}×{height}",
-                map.width, map.height
-            )));
-        }
-        if map.kind != DepthKind::WorldZ {
-            return Err(GeometryError::InvalidArgument(format!("{what} holds {:?} depths; world Z is needed", map.kind)));
-        }
-    }
-    if width != height || width == 0 {
-        return Err(GeometryError::InvalidArgument(format!("the depth maps are {width}×{height}; ECON's square frame is needed")));
-    }
+    ])?;
+    let height = width;
     // The renders' own front view of ECON's frame, so a vertex lands on the pixel that drew it.
     let screen = ScreenMap::new(&Camera::orthographic(width), Viewpoint::Front)
         .map_err(|e| GeometryError::InvalidArgument(format!("the depth maps' frame: {e}")))?;

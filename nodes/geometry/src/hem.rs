@@ -4,8 +4,9 @@
 //! two edges, facing down, closes it where the clothing ends instead.
 
 use econ_engine::{Inputs, Node, NodeContext, NodeError, Outputs, ParamProblem, Params, PortSpec};
-use econ_types::{Camera, DepthKind, DepthMap, Mesh, Projection};
+use econ_types::{Camera, DepthMap, Mesh, Projection};
 
+use crate::cut::check_front_grid_maps;
 use crate::error::GeometryError;
 
 /// Thresholds of [`hem_floor`], in world units.
@@ -34,23 +35,13 @@ pub struct BodyDepths<'a> {
 /// between them, at the lower edge's height, except where a surface continues below both edges
 /// (a leg through the hem): its depth span stays open.
 pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule: HemRule) -> Result<Mesh, GeometryError> {
-    let (width, height) = (front.width, front.height);
-    for (what, map) in [("cloth_back", back), ("body_front", body.front), ("body_back", body.back)] {
-        if (map.width, map.height) != (width, height) {
-            return Err(GeometryError::InvalidArgument(format!(
-                "{what} is {}×{} but cloth_front is {width}×{height}",
-                map.width, map.height
-            )));
-        }
-    }
-    for (what, map) in [("cloth_front", front), ("cloth_back", back), ("body_front", body.front), ("body_back", body.back)] {
-        if map.kind != DepthKind::WorldZ {
-            return Err(GeometryError::InvalidArgument(format!("{what} holds {:?} depths; world Z is needed", map.kind)));
-        }
-    }
-    if width != height || width == 0 {
-        return Err(GeometryError::InvalidArgument(format!("the depth maps are {width}×{height}; ECON's square frame is needed")));
-    }
+    let width = check_front_grid_maps(&[
+        ("cloth_front", front),
+        ("cloth_back", back),
+        ("body_front", body.front),
+        ("body_back", body.back),
+    ])?;
+    let height = width;
     let half_extent = match Camera::orthographic(width).projection {
         Projection::Orthographic { half_extent } => half_extent as f64,
         _ => unreachable!("an orthographic camera"),
@@ -174,6 +165,7 @@ impl Node for HemFloorNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use econ_types::DepthKind;
 
     const RULE: HemRule = HemRule { min_gap: 0.04, max_step: 0.04, body_margin: 0.02 };
 

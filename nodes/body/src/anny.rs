@@ -9,7 +9,7 @@
 //! coefficient step is done in f64; see `nodes/body/README.md`.
 
 use std::collections::BTreeMap;
-use std::sync::OnceLock;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use serde::Deserialize;
 
@@ -131,7 +131,14 @@ pub struct AnnyModel {
     region_names: Vec<String>,
     regions: Vec<Vec<u32>>,
     labels: (Vec<String>, Vec<u16>),
+    /// The last few rest states by phenotype bits, newest last: a body fit with the shape
+    /// fixed asks for the same phenotype every iteration (5–10 % of its time otherwise).
+    rest_memo: Mutex<Vec<([u64; N_PHENOTYPES], Arc<AnnyRestState>)>>,
 }
+
+/// How many phenotypes [`AnnyModel`] remembers (a fit with free shape asks for one per
+/// shape coordinate and iteration; those miss).
+const REST_MEMO_LEN: usize = 4;
 
 fn format_error(message: impl Into<String>) -> BodyModelError {
     BodyModelError::Format { source_name: "anny model file".into(), message: message.into() }
@@ -280,6 +287,7 @@ impl AnnyModel {
             region_names: meta.region_names,
             regions,
             labels,
+            rest_memo: Mutex::new(Vec::new()),
         })
     }
 
@@ -320,6 +328,24 @@ impl AnnyModel {
             }
         }
         out
+    }
+
+    /// [`AnnyModel::rest_state`], remembered for the last few phenotypes (bit-exact keys, so
+    /// a remembered state is the one the computation would give).
+    pub fn shared_rest_state(&self, phenotype: &AnnyPhenotype) -> Result<Arc<AnnyRestState>, BodyModelError> {
+        let key = phenotype.as_array().map(f64::to_bits);
+        // A poisoned memo still holds only complete entries.
+        let memo = || self.rest_memo.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(state) = memo().iter().find(|(k, _)| *k == key).map(|(_, s)| s.clone()) {
+            return Ok(state);
+        }
+        let state = Arc::new(self.rest_state(phenotype)?);
+        let mut entries = memo();
+        if entries.len() >= REST_MEMO_LEN {
+            entries.remove(0);
+        }
+        entries.push((key, state.clone()));
+        Ok(state)
     }
 
     /// The pose-independent state of a phenotype: rest vertices, bone heads and orientations.
@@ -559,7 +585,7 @@ impl BodyModel for AnnyModel {
             return Err(BodyModelError::InvalidParams("Anny has no expression coefficients".into()));
         }
         let phenotype = AnnyPhenotype::from_map(&params.shape)?;
-        let rest = self.rest_state(&phenotype)?;
+        let rest = self.shared_rest_state(&phenotype)?;
         let pose = self.pose_from_rotvecs(&params.pose_rotvecs_rad, params.root_translation_m)?;
         self.pose_rest_state(&rest, &pose)
     }
@@ -569,7 +595,7 @@ impl BodyModel for AnnyModel {
     fn fit_pieces(&self, params: &BodyParams) -> Result<FitPieces<'_>, BodyModelError> {
         params.check_finite()?;
         let phenotype = AnnyPhenotype::from_map(&params.shape)?;
-        let rest = self.rest_state(&phenotype)?;
+        let rest = self.shared_rest_state(&phenotype)?;
         let pose = self.pose_from_rotvecs(&params.pose_rotvecs_rad, params.root_translation_m)?;
         let posed = self.pose_rest_state(&rest, &pose)?;
         // W_j = W_p · U_pᵀ · [Δ_j·U_j | …] ("local-ref"): Δ_j → Exp(δ)·Δ_j rotates the subtree by
@@ -590,8 +616,8 @@ impl BodyModel for AnnyModel {
             self.keypoint_regressor.iter().map(|row| KeypointSource::Vertices(row.clone())).collect();
         Ok(FitPieces {
             posed,
-            skinned_rest_vertices: rest.rest_vertices,
-            rest_joints: rest.rest_bone_heads,
+            skinned_rest_vertices: rest.rest_vertices.clone(),
+            rest_joints: rest.rest_bone_heads.clone(),
             influences: &self.influences,
             joint_parents: &self.bone_parents,
             twist_jacobians,

@@ -104,3 +104,28 @@ fn identity_pose_skinning_transforms_match_the_python_goldens() {
         }
     }
 }
+
+#[test]
+fn remembered_rest_states_are_the_computed_ones_through_evictions() {
+    // The memo keeps a few phenotypes; asking for more than it holds, in an order that evicts
+    // and re-enters each, must give exactly what a fresh computation gives.
+    let model = AnnyModel::embedded().unwrap();
+    let phenotypes: Vec<AnnyPhenotype> = (0..7)
+        .map(|k| {
+            let mut shape = BTreeMap::new();
+            shape.insert("weight".to_string(), 0.3 + 0.05 * k as f64);
+            shape.insert("age".to_string(), 0.5 + 0.01 * (k % 3) as f64);
+            AnnyPhenotype::from_map(&shape).unwrap()
+        })
+        .collect();
+    for round in 0..3 {
+        for (k, phenotype) in phenotypes.iter().enumerate() {
+            let shared = model.shared_rest_state(phenotype).unwrap();
+            let fresh = model.rest_state(phenotype).unwrap();
+            assert_eq!(shared.rest_vertices, fresh.rest_vertices, "round {round}, phenotype {k}");
+            assert_eq!(shared.rest_bone_heads, fresh.rest_bone_heads);
+            assert_eq!(shared.rest_bone_orientations, fresh.rest_bone_orientations);
+            assert_eq!(shared.phenotype, *phenotype);
+        }
+    }
+}

@@ -27,6 +27,7 @@
 use econ_body::rigid::{cross, Mat3};
 use econ_body::{BodyModel, BodyParams, FitPieces, KeypointSource};
 use econ_render::{Camera, Mesh, NormalMap};
+use rayon::prelude::*;
 
 use crate::edt::SignedDistance;
 use crate::FitError;
@@ -275,23 +276,30 @@ impl<'m> BodyState<'m> {
         let m2w = model_to_world_matrix(model);
         let scale = params.scale;
         let skin: Vec<[[f64; 4]; 3]> = pieces.posed.skinning_transforms.iter().map(|t| t.to_3x4()).collect();
-        let n = pieces.skinned_rest_vertices.len();
-        let mut model_vertices = vec![[0.0; 3]; n];
-        for i in 0..n {
-            let mut m = [[0.0f64; 4]; 3];
-            for &(k, w) in &pieces.influences[i] {
-                let t = &skin[k as usize];
-                for r in 0..3 {
-                    for c in 0..4 {
-                        m[r][c] += w as f64 * t[r][c];
+        // Linear blend skinning, vertices in parallel (each vertex's arithmetic as in one loop).
+        let model_vertices: Vec<[f64; 3]> = pieces
+            .skinned_rest_vertices
+            .par_iter()
+            .zip(pieces.influences.par_iter())
+            .with_min_len(1024)
+            .map(|(rest, influences)| {
+                let mut m = [[0.0f64; 4]; 3];
+                for &(k, w) in influences {
+                    let t = &skin[k as usize];
+                    for r in 0..3 {
+                        for c in 0..4 {
+                            m[r][c] += w as f64 * t[r][c];
+                        }
                     }
                 }
-            }
-            let p = pieces.skinned_rest_vertices[i].map(|x| x as f64);
-            for r in 0..3 {
-                model_vertices[i][r] = m[r][0] * p[0] + m[r][1] * p[1] + m[r][2] * p[2] + m[r][3];
-            }
-        }
+                let p = rest.map(|x| x as f64);
+                let mut out = [0.0; 3];
+                for r in 0..3 {
+                    out[r] = m[r][0] * p[0] + m[r][1] * p[1] + m[r][2] * p[2] + m[r][3];
+                }
+                out
+            })
+            .collect();
         let to_world = |p: &[f64; 3]| mv(&m2w, p).map(|x| x * scale);
         let world_keypoints = pieces
             .keypoint_sources
@@ -437,50 +445,66 @@ impl Targets {
         let r = options.render_px as usize;
         let mesh = state.mesh(triangles);
         let camera = Camera::orthographic(options.render_px);
-        // The state's own vertex normals: the renders need not recompute them.
-        let normals: Vec<[f64; 3]> = (0..state.world_vertices.len()).map(|v| state.world_normal(v)).collect();
-        let render = |viewpoint| {
-            econ_render::render_view_cpu_with_normals(&mesh, &camera, viewpoint, &normals)
-                .unwrap_or_else(|_| econ_render::Rendered::empty(camera.width, camera.height, econ_render::DepthKind::WorldZ))
-        };
-        let (front, back) = rayon::join(|| render(econ_render::Viewpoint::Front), || render(econ_render::Viewpoint::Back));
+        // Only which triangle each pixel shows (visibility and the body's silhouette) is used.
+        let [front, back] = econ_render::render_front_back_faces_cpu(&mesh, &camera).unwrap_or_else(|_| {
+            let empty = econ_render::FaceIndexMap { width: camera.width, height: camera.height, face: vec![econ_render::FaceIndexMap::BACKGROUND; r * r] };
+            [empty.clone(), empty]
+        });
         let render_pixel = |p: &[f64; 3]| -> Option<(usize, usize)> {
             let half = r as f64 / 2.0;
             let (x, y) = (((p[0] + 1.0) * half).floor(), ((1.0 - p[1]) * half).floor());
             (x >= 0.0 && y >= 0.0 && x < r as f64 && y < r as f64).then(|| (y as usize, x as usize))
         };
-        let body_at = |i: usize, j: usize| front.mask.data[i * r + j];
+        let body_at = |i: usize, j: usize| front.face[i * r + j] != econ_render::FaceIndexMap::BACKGROUND;
         // Visibility: the render shows the vertex's own neighbourhood at its pixel (so the
         // target normal belongs to the same piece of surface) and the vertex faces the camera.
         let shows_vertex = |face: u32, v: u32| {
             face != econ_render::FaceIndexMap::BACKGROUND && topology.face_near_vertex(&triangles[face as usize], v)
         };
-        let mut front_targets = Vec::new();
-        let mut back_targets = Vec::new();
-        for (v, p) in state.world_vertices.iter().enumerate() {
-            let Some((i, j)) = render_pixel(p) else { continue };
-            let Some(k) = obs.pixel_index(obs.pixel_of(p)) else { continue };
-            if !obs.mask[k] {
-                continue;
-            }
-            let n = state.world_normal(v);
-            if n[2] > 0.1 && shows_vertex(front.face.face[i * r + j], v as u32) && obs.normal_front.mask[k] {
-                front_targets.push(obs.normal_target(obs.normal_front, v as u32, p, k, options.normal_targets_follow_projection));
-            }
-            if n[2] < -0.1 && shows_vertex(back.face.face[i * r + j], v as u32) && obs.normal_back.mask[k] {
-                back_targets.push(obs.normal_target(obs.normal_back, v as u32, p, k, options.normal_targets_follow_projection));
-            }
-        }
+        // Per vertex chunk in parallel, concatenated in vertex order (the same lists as one loop).
+        let visible_targets = || {
+            let chunks: Vec<(Vec<NormalTarget>, Vec<NormalTarget>)> = state
+                .world_vertices
+                .par_chunks(VERTEX_CHUNK)
+                .enumerate()
+                .map(|(chunk, points)| {
+                    let (mut front_targets, mut back_targets) = (Vec::new(), Vec::new());
+                    for (offset, p) in points.iter().enumerate() {
+                        let v = chunk * VERTEX_CHUNK + offset;
+                        let Some((i, j)) = render_pixel(p) else { continue };
+                        let Some(k) = obs.pixel_index(obs.pixel_of(p)) else { continue };
+                        if !obs.mask[k] {
+                            continue;
+                        }
+                        let n = state.world_normal(v);
+                        if n[2] > 0.1 && shows_vertex(front.face[i * r + j], v as u32) && obs.normal_front.mask[k] {
+                            front_targets.push(obs.normal_target(obs.normal_front, v as u32, p, k, options.normal_targets_follow_projection));
+                        }
+                        if n[2] < -0.1 && shows_vertex(back.face[i * r + j], v as u32) && obs.normal_back.mask[k] {
+                            back_targets.push(obs.normal_target(obs.normal_back, v as u32, p, k, options.normal_targets_follow_projection));
+                        }
+                    }
+                    (front_targets, back_targets)
+                })
+                .collect();
+            let front_targets: Vec<NormalTarget> = chunks.iter().flat_map(|c| c.0.iter().copied()).collect();
+            let back_targets: Vec<NormalTarget> = chunks.iter().flat_map(|c| c.1.iter().copied()).collect();
+            (front_targets, back_targets)
+        };
         // Each vertex stands for its share of the projected surface, as a pixel sum does
         // (an unweighted mean would let the dense hands, face and feet dominate).
-        let mut vertex_area = vec![0.0f64; state.world_vertices.len()];
-        for t in triangles {
-            let [a, b, c] = t.map(|v| state.world_vertices[v as usize]);
-            let area = norm(&cross(&[b[0] - a[0], b[1] - a[1], b[2] - a[2]], &[c[0] - a[0], c[1] - a[1], c[2] - a[2]])) / 6.0;
-            for &v in t {
-                vertex_area[v as usize] += area;
+        let vertex_areas = || {
+            let mut vertex_area = vec![0.0f64; state.world_vertices.len()];
+            for t in triangles {
+                let [a, b, c] = t.map(|v| state.world_vertices[v as usize]);
+                let area = norm(&cross(&[b[0] - a[0], b[1] - a[1], b[2] - a[2]], &[c[0] - a[0], c[1] - a[1], c[2] - a[2]])) / 6.0;
+                for &v in t {
+                    vertex_area[v as usize] += area;
+                }
             }
-        }
+            vertex_area
+        };
+        let ((front_targets, back_targets), vertex_area) = rayon::join(visible_targets, vertex_areas);
         let mut normals = Vec::with_capacity(front_targets.len() + back_targets.len());
         for list in [front_targets, back_targets] {
             let projected = |v: u32| vertex_area[v as usize] * state.world_normal(v as usize)[2].abs();
@@ -581,6 +605,9 @@ impl Targets {
         }
     }
 }
+
+/// Vertices per parallel work item of the visibility pass.
+const VERTEX_CHUNK: usize = 2048;
 
 /// The outline vertex nearest to `p` (list sorted by x): scan both ways from `p`'s x until
 /// the x distance alone exceeds the best distance.

@@ -60,7 +60,23 @@ fn snap(v: &ScreenVertex) -> Option<[i64; 2]> {
     if !v.in_front || !ok(v.sx) || !ok(v.sy) || !v.closeness.is_finite() || !v.depth.is_finite() {
         return None;
     }
-    Some([(v.sx * SUBPIXEL_SCALE).round() as i64, (v.sy * SUBPIXEL_SCALE).round() as i64])
+    Some([round_half_away(v.sx * SUBPIXEL_SCALE), round_half_away(v.sy * SUBPIXEL_SCALE)])
+}
+
+/// `t.round() as i64` (halves away from zero) for `|t| < 2^52`, without the libm call that
+/// `f64::round` is on baseline x86-64: `t as i64` truncates in one instruction, and `t − trunc`
+/// is exact in that range.
+#[inline]
+fn round_half_away(t: f64) -> i64 {
+    let truncated = t as i64;
+    let fraction = t - truncated as f64;
+    if fraction >= 0.5 {
+        truncated + 1
+    } else if fraction <= -0.5 {
+        truncated - 1
+    } else {
+        truncated
+    }
 }
 
 /// First pixel index whose centre is at or after `fixed` (sub-pixel units), and the last one
@@ -75,13 +91,37 @@ fn pixel_span(fixed_min: i64, fixed_max: i64, n: u32) -> Option<(u32, u32)> {
     (first <= last).then_some((first as u32, last as u32))
 }
 
-fn setup(face_idx: u32, tri: [u32; 3], screen: &[ScreenVertex], width: u32, height: u32) -> Option<SetupTriangle> {
-    if tri.iter().any(|&v| v as usize >= screen.len()) {
+/// A vertex snapped to the sub-pixel grid, with its closeness; `x == INVALID` when [`snap`]
+/// rejects it. Snapped once per vertex, not once per triangle corner.
+#[derive(Debug, Clone, Copy)]
+struct SnappedVertex {
+    x: i64,
+    y: i64,
+    closeness: f64,
+}
+
+const INVALID: i64 = i64::MIN;
+
+fn snap_vertices(screen: &[ScreenVertex]) -> Vec<SnappedVertex> {
+    screen
+        .par_iter()
+        .map(|v| match snap(v) {
+            Some([x, y]) => SnappedVertex { x, y, closeness: v.closeness },
+            None => SnappedVertex { x: INVALID, y: INVALID, closeness: f64::NAN },
+        })
+        .collect()
+}
+
+fn setup(face_idx: u32, tri: [u32; 3], snapped: &[SnappedVertex], width: u32, height: u32) -> Option<SetupTriangle> {
+    let [a, b, c] = [snapped.get(tri[0] as usize)?, snapped.get(tri[1] as usize)?, snapped.get(tri[2] as usize)?];
+    if a.x == INVALID || b.x == INVALID || c.x == INVALID {
         return None;
     }
-    let verts = tri.map(|v| &screen[v as usize]);
-    let mut fixed = [snap(verts[0])?, snap(verts[1])?, snap(verts[2])?];
-    let mut closeness = verts.map(|v| v.closeness);
+    // Most of a body's triangles at the fit's 256² hold no pixel centre: reject those first.
+    let (col_min, col_max) = pixel_span(a.x.min(b.x).min(c.x), a.x.max(b.x).max(c.x), width)?;
+    let (row_min, row_max) = pixel_span(a.y.min(b.y).min(c.y), a.y.max(b.y).max(c.y), height)?;
+    let mut fixed = [[a.x, a.y], [b.x, b.y], [c.x, c.y]];
+    let mut closeness = [a.closeness, b.closeness, c.closeness];
     let mut area2 = edge(fixed[0], fixed[1], fixed[2]);
     if area2 == 0 {
         return None;
@@ -96,10 +136,6 @@ fn setup(face_idx: u32, tri: [u32; 3], screen: &[ScreenVertex], width: u32, heig
         if is_top_left(fixed[2], fixed[0]) { 0 } else { -1 },
         if is_top_left(fixed[0], fixed[1]) { 0 } else { -1 },
     ];
-    let xs = fixed.map(|p| p[0]);
-    let ys = fixed.map(|p| p[1]);
-    let (col_min, col_max) = pixel_span(*xs.iter().min()?, *xs.iter().max()?, width)?;
-    let (row_min, row_max) = pixel_span(*ys.iter().min()?, *ys.iter().max()?, height)?;
     Some(SetupTriangle { face_idx, fixed, bias, area2, closeness, row_min, row_max, col_min, col_max })
 }
 
@@ -136,28 +172,136 @@ fn scan(tri: &SetupTriangle, row_begin: u32, row_end: u32, mut hit: impl FnMut(u
     }
 }
 
-/// Triangles set up for scan conversion, in face order, with their bins of bands.
+/// Faces per set-up work item: each item bins its own triangles, so no list of all triangles
+/// is ever concatenated (that copy cost as much as the set-up on a 28k-face body).
+const CHUNK_FACES: usize = 4096;
+
+/// Triangles set up for scan conversion, per chunk of consecutive faces (chunks in face
+/// order): the chunk's set-up triangles in face order and, per band of rows, the indices of
+/// those touching it (a counting sort, so no list grows). Walking the chunks in order visits
+/// a band's triangles in face order.
 struct Prepared {
+    chunks: Vec<PreparedChunk>,
+}
+
+struct PreparedChunk {
     triangles: Vec<SetupTriangle>,
-    /// Per band, indices into `triangles`, ascending.
-    bins: Vec<Vec<u32>>,
+    /// `entries[band_start[b]..band_start[b + 1]]` index `triangles` for band `b`.
+    band_start: Vec<u32>,
+    entries: Vec<u32>,
+}
+
+impl Prepared {
+    /// The triangles touching `band`, in face order.
+    fn band(&self, band: usize) -> impl Iterator<Item = &SetupTriangle> {
+        self.chunks.iter().flat_map(move |chunk| {
+            let range = chunk.band_start[band] as usize..chunk.band_start[band + 1] as usize;
+            chunk.entries[range].iter().map(|&i| &chunk.triangles[i as usize])
+        })
+    }
 }
 
 fn prepare(mesh: &Mesh, screen: &[ScreenVertex], width: u32, height: u32) -> Prepared {
-    let triangles: Vec<SetupTriangle> = mesh
-        .triangles
-        .par_iter()
-        .enumerate()
-        .filter_map(|(face_idx, &tri)| setup(face_idx as u32, tri, screen, width, height))
-        .collect();
+    let snapped = snap_vertices(screen);
     let n_bands = height.div_ceil(BAND_ROWS) as usize;
-    let mut bins = vec![Vec::new(); n_bands];
-    for (i, tri) in triangles.iter().enumerate() {
-        for band in (tri.row_min / BAND_ROWS)..=(tri.row_max / BAND_ROWS) {
-            bins[band as usize].push(i as u32);
+    let chunks = mesh
+        .triangles
+        .par_chunks(CHUNK_FACES)
+        .enumerate()
+        .map(|(chunk, faces)| {
+            let mut triangles = Vec::with_capacity(faces.len());
+            for (k, &tri) in faces.iter().enumerate() {
+                if let Some(t) = setup((chunk * CHUNK_FACES + k) as u32, tri, &snapped, width, height) {
+                    triangles.push(t);
+                }
+            }
+            let bands = |t: &SetupTriangle| (t.row_min / BAND_ROWS) as usize..=(t.row_max / BAND_ROWS) as usize;
+            let mut band_start = vec![0u32; n_bands + 1];
+            for t in &triangles {
+                for band in bands(t) {
+                    band_start[band + 1] += 1;
+                }
+            }
+            for band in 0..n_bands {
+                band_start[band + 1] += band_start[band];
+            }
+            let mut next = band_start.clone();
+            let mut entries = vec![0u32; band_start[n_bands] as usize];
+            for (i, t) in triangles.iter().enumerate() {
+                for band in bands(t) {
+                    entries[next[band] as usize] = i as u32;
+                    next[band] += 1;
+                }
+            }
+            PreparedChunk { triangles, band_start, entries }
+        })
+        .collect();
+    Prepared { chunks }
+}
+
+/// The nearest triangle at every pixel centre ([`FaceIndexMap::BACKGROUND`] where none is),
+/// rows in parallel bands; ties go to the lower face index.
+fn rasterize_faces(prepared: &Prepared, width: u32, height: u32) -> Vec<u32> {
+    let mut face = vec![FaceIndexMap::BACKGROUND; width as usize * height as usize];
+    let band_len = (BAND_ROWS * width) as usize;
+    face.par_chunks_mut(band_len).enumerate().for_each(|(band, face_band)| {
+        let row_begin = band as u32 * BAND_ROWS;
+        let row_end = (row_begin + BAND_ROWS).min(height);
+        let mut nearest = vec![f64::NEG_INFINITY; face_band.len()];
+        for tri in prepared.band(band) {
+            scan(tri, row_begin, row_end, |row, col, closeness| {
+                let i = ((row - row_begin) * width + col) as usize;
+                if closeness > nearest[i] {
+                    nearest[i] = closeness;
+                    face_band[i] = tri.face_idx;
+                }
+            });
         }
-    }
-    Prepared { triangles, bins }
+    });
+    face
+}
+
+/// The face-index maps of the orthographic front view and of the back view mirrored onto its
+/// grid, from one set-up and one scan: the back view's screen positions are the front's
+/// exactly (`(−a)·(−x) = a·x`) and its closeness is the front's negated, so the back view's
+/// nearest surface is the front rays' farthest, with the same coverage and tie rules. Bit-equal
+/// to two [`render_faces`] calls. `map` must be an orthographic front map.
+pub(crate) fn render_front_back_faces(mesh: &Mesh, map: &ScreenMap) -> [FaceIndexMap; 2] {
+    let (width, height) = (map.width, map.height);
+    let screen = project_vertices(mesh, map);
+    let prepared = prepare(mesh, &screen, width, height);
+    let n_pixels = width as usize * height as usize;
+    let mut front = vec![FaceIndexMap::BACKGROUND; n_pixels];
+    let mut back = vec![FaceIndexMap::BACKGROUND; n_pixels];
+    let band_len = (BAND_ROWS * width) as usize;
+    front.par_chunks_mut(band_len).zip(back.par_chunks_mut(band_len)).enumerate().for_each(|(band, (front_band, back_band))| {
+        let row_begin = band as u32 * BAND_ROWS;
+        let row_end = (row_begin + BAND_ROWS).min(height);
+        let mut nearest = vec![f64::NEG_INFINITY; front_band.len()];
+        let mut farthest = vec![f64::INFINITY; back_band.len()];
+        for tri in prepared.band(band) {
+            scan(tri, row_begin, row_end, |row, col, closeness| {
+                let i = ((row - row_begin) * width + col) as usize;
+                if closeness > nearest[i] {
+                    nearest[i] = closeness;
+                    front_band[i] = tri.face_idx;
+                }
+                // −closeness > −farthest: the back view's own test, exactly.
+                if closeness < farthest[i] {
+                    farthest[i] = closeness;
+                    back_band[i] = tri.face_idx;
+                }
+            });
+        }
+    });
+    [FaceIndexMap { width, height, face: front }, FaceIndexMap { width, height, face: back }]
+}
+
+/// Only the face-index map of a view (no shading): what visibility tests need.
+pub(crate) fn render_faces(mesh: &Mesh, map: &ScreenMap) -> FaceIndexMap {
+    let screen = project_vertices(mesh, map);
+    let prepared = prepare(mesh, &screen, map.width, map.height);
+    FaceIndexMap { width: map.width, height: map.height, face: rasterize_faces(&prepared, map.width, map.height) }
 }
 
 /// Projects every vertex.
@@ -170,45 +314,27 @@ pub(crate) fn render_with_normals(mesh: &Mesh, map: &ScreenMap, vertex_normals: 
     let (width, height) = (map.width, map.height);
     let screen = project_vertices(mesh, map);
     let prepared = prepare(mesh, &screen, width, height);
+    let face = rasterize_faces(&prepared, width, height);
     let n_pixels = width as usize * height as usize;
     let mut normal_in_world = vec![[0.0f32; 3]; n_pixels];
-    let mut mask = vec![false; n_pixels];
     let mut depth = vec![f32::NAN; n_pixels];
-    let mut face = vec![FaceIndexMap::BACKGROUND; n_pixels];
-    let band_len = (BAND_ROWS * width) as usize;
-
+    let row_len = width as usize;
     normal_in_world
-        .par_chunks_mut(band_len)
-        .zip(mask.par_chunks_mut(band_len))
-        .zip(depth.par_chunks_mut(band_len))
-        .zip(face.par_chunks_mut(band_len))
+        .par_chunks_mut(row_len)
+        .zip(depth.par_chunks_mut(row_len))
+        .zip(face.par_chunks(row_len))
         .enumerate()
-        .for_each(|(band, (((normal_band, mask_band), depth_band), face_band))| {
-            let row_begin = band as u32 * BAND_ROWS;
-            let row_end = (row_begin + BAND_ROWS).min(height);
-            let mut nearest = vec![f64::NEG_INFINITY; face_band.len()];
-            for &t in &prepared.bins[band] {
-                let tri = &prepared.triangles[t as usize];
-                scan(tri, row_begin, row_end, |row, col, closeness| {
-                    let i = ((row - row_begin) * width + col) as usize;
-                    if closeness > nearest[i] {
-                        nearest[i] = closeness;
-                        face_band[i] = tri.face_idx;
-                    }
-                });
-            }
-            for (i, &f) in face_band.iter().enumerate() {
+        .for_each(|(row, ((normal_row, depth_row), face_row))| {
+            for (col, &f) in face_row.iter().enumerate() {
                 if f == FaceIndexMap::BACKGROUND {
                     continue;
                 }
-                let row = row_begin + (i as u32) / width;
-                let col = (i as u32) % width;
-                let (n, d) = shade(mesh.triangles[f as usize], &screen, vertex_normals, row, col);
-                normal_band[i] = n;
-                depth_band[i] = d;
-                mask_band[i] = true;
+                let (n, d) = shade(mesh.triangles[f as usize], &screen, vertex_normals, row as u32, col as u32);
+                normal_row[col] = n;
+                depth_row[col] = d;
             }
         });
+    let mask: Vec<bool> = face.iter().map(|&f| f != FaceIndexMap::BACKGROUND).collect();
 
     Rendered {
         normal: NormalMap { width, height, normal_in_world, mask: mask.clone() },
@@ -272,17 +398,20 @@ pub fn coverage_counts(mesh: &Mesh, map: &ScreenMap) -> CoverageCounts {
     let n_pixels = width as usize * height as usize;
     let mut hits = vec![0u32; n_pixels];
     let mut signed_hits = vec![0i32; n_pixels];
-    for tri in &prepared.triangles {
-        let t = mesh.triangles[tri.face_idx as usize];
-        let orientation = {
-            let v = t.map(|i| snap(&screen[i as usize]).unwrap_or([0, 0]));
-            edge(v[0], v[1], v[2]).signum() as i32
-        };
-        scan(tri, 0, height, |row, col, _| {
-            let i = (row * width + col) as usize;
-            hits[i] += 1;
-            signed_hits[i] += orientation;
-        });
+    for band in 0..height.div_ceil(BAND_ROWS) {
+        let (row_begin, row_end) = (band * BAND_ROWS, ((band + 1) * BAND_ROWS).min(height));
+        for tri in prepared.band(band as usize) {
+            let t = mesh.triangles[tri.face_idx as usize];
+            let orientation = {
+                let v = t.map(|i| snap(&screen[i as usize]).unwrap_or([0, 0]));
+                edge(v[0], v[1], v[2]).signum() as i32
+            };
+            scan(tri, row_begin, row_end, |row, col, _| {
+                let i = (row * width + col) as usize;
+                hits[i] += 1;
+                signed_hits[i] += orientation;
+            });
+        }
     }
     CoverageCounts { width, height, hits, signed_hits }
 }
@@ -299,7 +428,7 @@ mod tests {
     fn coverage(screen: &[ScreenVertex], triangles: &[[u32; 3]], width: u32, height: u32) -> Vec<u32> {
         let mut count = vec![0u32; (width * height) as usize];
         for (f, &t) in triangles.iter().enumerate() {
-            if let Some(tri) = setup(f as u32, t, screen, width, height) {
+            if let Some(tri) = setup(f as u32, t, &snap_vertices(screen), width, height) {
                 scan(&tri, 0, height, |row, col, _| count[(row * width + col) as usize] += 1);
             }
         }
@@ -359,6 +488,22 @@ mod tests {
             0, 0, 0, 0,
         ];
         assert_eq!(count, expected);
+    }
+
+    #[test]
+    fn round_half_away_is_f64_round() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 1e15 + 0.5, -1e15 - 0.5];
+        // A deterministic spread of magnitudes and fractions, halves included.
+        let mut x = 0.123456789f64;
+        for k in 0..20_000 {
+            x = (x * 3.987654321 + 0.1).fract();
+            let magnitude = 10f64.powi(k % 12);
+            values.push((x - 0.5) * magnitude);
+            values.push(((x * 1000.0).floor() + 0.5) * if k % 2 == 0 { 1.0 } else { -1.0 });
+        }
+        for v in values {
+            assert_eq!(round_half_away(v), v.round() as i64, "{v:e}");
+        }
     }
 
     #[test]

@@ -31,7 +31,8 @@
 //! picks a backend and wires ports. The GPU backend never decides anything the CPU one does
 //! not: both use [`view::ScreenMap`] for the projection.
 //!
-//! API boundary: [`render_cpu`], [`render_view_cpu`], [`render_four_views`],
+//! API boundary: [`render_cpu`], [`render_view_cpu`], [`render_view_faces_cpu`],
+//! [`render_front_back_faces_cpu`], [`render_four_views`],
 //! [`normal_strip_image`], [`gpu::GpuRenderer`], [`register`].
 
 pub mod cpu;
@@ -133,6 +134,26 @@ pub fn render_view_cpu_with_normals(
     check_vertex_normals(mesh, vertex_normals)?;
     let map = ScreenMap::new(camera, viewpoint)?;
     Ok(cpu::render_with_normals(mesh, &map, vertex_normals, view::depth_kind(camera)))
+}
+
+/// Only the face-index map of one view on the CPU ([`FaceIndexMap::BACKGROUND`] outside),
+/// the same as [`render_view_cpu`]'s `face`, without shading: for visibility tests that run
+/// every iteration (the body fit's).
+pub fn render_view_faces_cpu(mesh: &Mesh, camera: &Camera, viewpoint: Viewpoint) -> Result<FaceIndexMap, RenderError> {
+    let map = ScreenMap::new(camera, viewpoint)?;
+    Ok(cpu::render_faces(mesh, &map))
+}
+
+/// The face-index maps of [`Viewpoint::Front`] and [`Viewpoint::Back`] of an orthographic
+/// camera in one pass (one triangle set-up for both; bit-equal to two
+/// [`render_view_faces_cpu`] calls). A perspective camera is an error: its back view is
+/// another projection.
+pub fn render_front_back_faces_cpu(mesh: &Mesh, camera: &Camera) -> Result<[FaceIndexMap; 2], RenderError> {
+    if !matches!(camera.projection, Projection::Orthographic { .. }) {
+        return Err(RenderError::Camera("front and back faces in one pass need an orthographic camera".into()));
+    }
+    let map = ScreenMap::new(camera, Viewpoint::Front)?;
+    Ok(cpu::render_front_back_faces(mesh, &map))
 }
 
 /// Precomputed normals must have one entry per vertex (both backends check this).

@@ -93,8 +93,12 @@ econ_engine::params! {
         /// Half the side of the square world region the orthographic crop covers
         /// (ECON: 1.0, i.e. world [-1, 1]²; ignored when a `camera` input is connected).
         half_extent: f32 = 1.0,
-        /// "auto" (wgpu when an adapter exists, else CPU), "cpu" or "wgpu".
-        backend: String = "auto".to_string(),
+        /// "cpu" (bit-reproducible on every machine), "auto" (wgpu when an adapter exists,
+        /// else CPU) or "wgpu". The backends agree within the tested tolerances, not bit for
+        /// bit, and the cache key does not record which one ran: with "auto" a result depends
+        /// on the machine (ECON_EX on seed 0: 0.45 cm Chamfer from CPU body renders, 0.36 cm
+        /// from lavapipe's), so it is not the default.
+        backend: String = "cpu".to_string(),
         /// Which views to render: "front_back", "front" or "back".
         views: String = "front_back".to_string(),
     }
@@ -194,8 +198,9 @@ econ_engine::params! {
     pub struct RenderNormalStripParams {
         /// Side of each view in pixels.
         resolution: u32 = 512,
-        /// "auto" (wgpu when an adapter exists, else CPU), "cpu" or "wgpu".
-        backend: String = "auto".to_string(),
+        /// "cpu" (the default, bit-reproducible), "auto" (wgpu when an adapter exists, else
+        /// CPU) or "wgpu"; see `render.mesh`'s `backend`.
+        backend: String = "cpu".to_string(),
     }
 }
 

@@ -199,6 +199,30 @@ fn the_closed_body_mesh_is_hit_an_even_number_of_times_at_every_pixel_in_every_v
 }
 
 #[test]
+fn the_face_only_render_is_the_full_renders_face_map() {
+    // The body fit's visibility render skips shading; it must pick the same triangle at every
+    // pixel (exactly) as the full render, in every kind of view.
+    let mesh = common::human_in_crop();
+    let camera = Camera::orthographic(RESOLUTION);
+    for viewpoint in [Viewpoint::Front, Viewpoint::Back, Viewpoint::Orbit { yaw_rad: 0.7 }] {
+        let full = render_view_cpu(&mesh, &camera, viewpoint);
+        let faces = econ_render::render_view_faces_cpu(&mesh, &camera, viewpoint).unwrap();
+        assert!(full.mask.data.iter().filter(|&&m| m).count() > 20_000);
+        assert_eq!(faces, full.face, "{viewpoint:?}");
+    }
+    // Front and back in one pass: the same maps, bit for bit, at the fit's 256² and at 512².
+    for n in [256, RESOLUTION] {
+        let camera = Camera::orthographic(n);
+        let [front, back] = econ_render::render_front_back_faces_cpu(&mesh, &camera).unwrap();
+        assert_eq!(front, econ_render::render_view_faces_cpu(&mesh, &camera, Viewpoint::Front).unwrap(), "front at {n}²");
+        assert_eq!(back, econ_render::render_view_faces_cpu(&mesh, &camera, Viewpoint::Back).unwrap(), "back at {n}²");
+        assert_ne!(front, back);
+    }
+    let perspective = Camera { width: 64, height: 64, projection: econ_render::Projection::Perspective { fx: 60.0, fy: 60.0, cx: 32.0, cy: 32.0 } };
+    assert!(econ_render::render_front_back_faces_cpu(&mesh, &perspective).is_err());
+}
+
+#[test]
 fn front_and_back_silhouettes_of_an_orthographic_camera_coincide() {
     // Same pixel grid (the back view is mirrored onto the front one) and the same rays, so
     // the masks are identical pixel for pixel.

@@ -81,6 +81,24 @@ fn the_shader_source_is_part_of_the_cache_key() {
 }
 
 #[test]
+fn both_nodes_render_on_the_cpu_by_default_bit_for_bit() {
+    // Regression: with "auto" as the default, a machine with a Vulkan adapter (lavapipe
+    // included) rendered the body on wgpu, whose maps differ from the CPU's in the last bits,
+    // under the same cache key; seed 0's ECON_EX moved from 0.45 to 0.36 cm Chamfer.
+    let mesh = common::human_in_crop();
+    let mut inputs = Inputs::default();
+    inputs.insert("mesh", mesh.clone());
+    let out = run("render.mesh", "(resolution: 96)", &inputs).unwrap();
+    let camera = Camera::orthographic(96);
+    let back = econ_render::render_cpu(&mesh, &camera, econ_types::View::Back);
+    let bits = |d: &DepthMap| d.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(out.get::<DepthMap>("depth_back").map(bits), Some(bits(&back.depth)));
+    assert_eq!(out.get::<NormalMap>("normal_back"), Some(&back.normal));
+    let strip = run("render.normal_strip", "(resolution: 48)", &inputs).unwrap();
+    assert_eq!(strip.get::<Image>("image"), Some(&econ_render::normal_strip_image(&econ_render::render_four_views(&mesh, 48))));
+}
+
+#[test]
 fn render_normal_strip_gives_four_views_side_by_side() {
     let mut inputs = Inputs::default();
     inputs.insert("mesh", common::human_in_crop());

@@ -61,7 +61,7 @@ fn econ_ex_runs_at_a_small_size_and_its_noswap_variant_reuses_the_shared_prefix(
     .to_vec();
     let run = |graph: &str| run_graph(&dir, graph, &sets);
     let (ran, metrics) = run("graphs/econ_ex.ron");
-    assert_eq!(ran.len(), 19, "cold run: every node runs ({ran:?})");
+    assert_eq!(ran.len(), 20, "cold run: every node runs ({ran:?})");
     for out in ["mesh.obj", "normals.png", "normals_gt.png", "rgb.png"] {
         assert!(dir.join("out").join(out).is_file(), "{out}");
     }

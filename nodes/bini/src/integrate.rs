@@ -8,6 +8,7 @@
 use std::ops::Range;
 
 use crate::grid::{NO_PIXEL, PixelGrid};
+use crate::mesh::MAX_PREDICTED_SLOPE;
 use crate::par::{chunked, chunked2, chunked3, chunked_sum};
 use crate::solver::{
     CgSolver, Laplacian, N_SLOTS, NodeCoord, Preconditioner, SLOT_DOWN, SLOT_LEFT, SLOT_PARTNER, SLOT_RIGHT,
@@ -557,6 +558,16 @@ pub struct DbiniWeights {
     /// its front and back meet. 1 = every boundary pixel (ECON), also a skirt's hem or a
     /// sleeve's cuff, whose front and back are apart by the garment's opening.
     pub silhouette_max_normal_z: f64,
+    /// With a robust prior: pixels of a side that depth jumps larger than this (pixels) cut
+    /// off from the side's largest piece keep the quadratic prior in the robust stage
+    /// ([`detached_pixels`], found once, on the converged quadratic surface). Nothing but the
+    /// prior and the silhouette term places such a piece in depth (a shin seen between the
+    /// other leg and the silhouette): once the Cauchy weight lets go it drifts. 0 = off.
+    pub detached_jump_px: f64,
+    /// Links touching a pixel whose normal has |n_z| below this do not join pieces in
+    /// [`detached_pixels`]: along a silhouette both surfaces turn steep and their depths meet,
+    /// so a one-pixel band there would join a leg to the skirt beside it. 0 = every link counts.
+    pub detached_min_normal_z: f64,
 }
 
 impl Default for DbiniWeights {
@@ -567,8 +578,57 @@ impl Default for DbiniWeights {
             lambda_back_normal: 1.0,
             prior_robust_px: 0.0,
             silhouette_max_normal_z: 1.0,
+            detached_jump_px: 0.0,
+            detached_min_normal_z: 0.0,
         }
     }
+}
+
+/// Marks the pixels of one side outside its largest piece. Pieces are the connected sets of
+/// pixels under the 4-neighbour links whose depth change differs from the change the normals
+/// at the link's two ends predict (each end's own row of the energy, `n_z Δz ≈ −n_⟂`) by at most
+/// `max_jump_px`, the slopes clamped as in the 2.5D meshes' depth-jump rule
+/// ([`MAX_PREDICTED_SLOPE`]). Ties between equally large pieces go to the one with the lowest
+/// pixel. Links with an end whose |n_z| (of either axis) is below `min_normal_z` join nothing.
+pub fn detached_pixels(grid: &PixelGrid, field: &NormalField, z: &[f64], max_jump_px: f64, min_normal_z: f64) -> Vec<bool> {
+    let n = grid.n_pixels();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn root(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            let up = parent[parent[i as usize] as usize];
+            parent[i as usize] = up;
+            i = up;
+        }
+        i
+    }
+    // The depth change to a neighbour that one end's row predicts: `n_z (z_nb − z_i) ≈ −n_⟂`.
+    let predicted = |tangential: f64, nz: f64| {
+        let nz = if nz >= 0.0 { nz.max(1.0 / MAX_PREDICTED_SLOPE) } else { nz.min(-1.0 / MAX_PREDICTED_SLOPE) };
+        (-tangential / nz).clamp(-MAX_PREDICTED_SLOPE, MAX_PREDICTED_SLOPE)
+    };
+    let grazing = |k: usize| field.nz_vertical[k].abs().min(field.nz_horizontal[k].abs()) < min_normal_z;
+    for i in (0..n).filter(|&i| !grazing(i)) {
+        for (nb, tangential, nz) in [(grid.up[i], &field.nx, &field.nz_vertical), (grid.right[i], &field.ny, &field.nz_horizontal)] {
+            if nb == NO_PIXEL || grazing(nb as usize) {
+                continue;
+            }
+            let j = nb as usize;
+            let dz_predicted = 0.5 * (predicted(tangential[i], nz[i]) + predicted(tangential[j], nz[j]));
+            if ((z[j] - z[i]) - dz_predicted).abs() <= max_jump_px {
+                let (a, b) = (root(&mut parent, i as u32), root(&mut parent, nb));
+                if a != b {
+                    parent[a.max(b) as usize] = a.min(b);
+                }
+            }
+        }
+    }
+    let roots: Vec<u32> = (0..n as u32).map(|i| root(&mut parent, i)).collect();
+    let mut size = vec![0u32; n];
+    for &r in &roots {
+        size[r as usize] += 1;
+    }
+    let largest = (0..n).max_by_key(|&r| (size[r], std::cmp::Reverse(r))).unwrap_or(0) as u32;
+    roots.iter().map(|&r| r != largest).collect()
 }
 
 /// ECON's d-BiNI: front and back depths solved jointly with a depth prior on `prior_front`/
@@ -593,14 +653,23 @@ pub fn dbini(
             return Err(IntegrationError::InvalidInput("depth prior does not cover the mask pixels".into()));
         }
     }
-    let DbiniWeights { lambda_depth, lambda_silhouette, lambda_back_normal, prior_robust_px, silhouette_max_normal_z } =
-        *lambdas;
+    let DbiniWeights {
+        lambda_depth,
+        lambda_silhouette,
+        lambda_back_normal,
+        prior_robust_px,
+        silhouette_max_normal_z,
+        detached_jump_px,
+        detached_min_normal_z,
+    } = *lambdas;
     for (name, v) in [
         ("λ_d", lambda_depth),
         ("λ_s", lambda_silhouette),
         ("λ_nB", lambda_back_normal),
         ("σ_prior", prior_robust_px),
         ("silhouette_max_normal_z", silhouette_max_normal_z),
+        ("detached_jump_px", detached_jump_px),
+        ("detached_min_normal_z", detached_min_normal_z),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(IntegrationError::InvalidInput(format!("{name} must be finite and ≥ 0")));
@@ -644,15 +713,20 @@ pub fn dbini(
     let mut w_front = SideWeights::new(n);
     let mut w_back = SideWeights::new(n);
     let mut z = vec![0.0; 2 * n];
-    let extra_energy = |z: &[f64], robust: bool| {
+    // Pixels (front then back) that keep the quadratic prior in the robust stage: empty, or
+    // the detached pieces found at the hand-over.
+    let mut quadratic_prior: Vec<bool> = Vec::new();
+    let keeps_quadratic = |quadratic_prior: &[bool], j: usize| quadratic_prior.get(j).copied().unwrap_or(false);
+    let extra_energy = |z: &[f64], robust: bool, quadratic_prior: &[bool]| {
+        let robust_at = |j: usize| robust && !keeps_quadratic(quadratic_prior, j);
         chunked_sum(n, |range| {
             let mut e = 0.0;
             for i in range {
                 if prior_front.valid[i] {
-                    e += lambda_depth * prior_energy(z[i] - prior_front.value[i], robust);
+                    e += lambda_depth * prior_energy(z[i] - prior_front.value[i], robust_at(i));
                 }
                 if prior_back.valid[i] {
-                    e += lambda_depth * prior_energy(z[n + i] - prior_back.value[i], robust);
+                    e += lambda_depth * prior_energy(z[n + i] - prior_back.value[i], robust_at(n + i));
                 }
                 if boundary[i] {
                     e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
@@ -662,7 +736,7 @@ pub fn dbini(
         })
     };
     let half_b = |f: &NormalField| 0.5 * f.nx.iter().zip(&f.ny).map(|(x, y)| 2.0 * (x * x + y * y)).sum::<f64>();
-    let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z, false);
+    let mut energy = half_b(front) + lambda_back_normal * half_b(back) + extra_energy(&z, false, &quadratic_prior);
     // With a robust prior, ECON's quadratic problem is solved first and the Cauchy weights
     // start from its converged surface (graduated non-convexity): started cold, pieces that the
     // first smooth iterates misplace (a leg behind the other) lose their prior and stay put
@@ -694,7 +768,7 @@ pub fn dbini(
         let energy_old = energy;
         let e_front = update_weights(grid, front, &z[..n], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_front);
         let e_back = update_weights(grid, back, &z[n..], settings.k, EdgeWeights::HalfAtMaskEdge, &mut w_back);
-        energy = e_front + lambda_back_normal * e_back + extra_energy(&z, robust);
+        energy = e_front + lambda_back_normal * e_back + extra_energy(&z, robust, &quadratic_prior);
         energies.push(energy);
         // The first rise of the energy turns on the damping of reversing weights.
         if energy > energy_old && w_front.last_change.is_empty() {
@@ -713,12 +787,16 @@ pub fn dbini(
         let warm_enough = ((energy - energy_old) / energy_old).abs() < settings.tol;
         if prior_robust_px > 0.0 && !robust && (warm_enough || 2 * (iteration + 1) >= settings.max_iter) {
             robust = true;
-            energy = e_front + lambda_back_normal * e_back + extra_energy(&z, true);
+            if detached_jump_px > 0.0 {
+                quadratic_prior = detached_pixels(grid, front, &z[..n], detached_jump_px, detached_min_normal_z);
+                quadratic_prior.extend(detached_pixels(grid, back, &z[n..], detached_jump_px, detached_min_normal_z));
+            }
+            energy = e_front + lambda_back_normal * e_back + extra_energy(&z, true, &quadratic_prior);
         }
         if robust {
             let inv_sigma2 = 1.0 / (prior_robust_px * prior_robust_px);
             for (j, w) in prior_weight.iter_mut().enumerate() {
-                if *w > 0.0 {
+                if *w > 0.0 && !keeps_quadratic(&quadratic_prior, j) {
                     let r = z[j] - prior_value(j);
                     *w = lambda_depth / (1.0 + r * r * inv_sigma2);
                 }
@@ -726,4 +804,74 @@ pub fn dbini(
         }
     }
     Ok(IrlsResult { z, energies, cg_iterations })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `width × height` all-mask grid whose world normals tilt about the image's vertical
+    /// axis so that depth (growing away from the camera) rises by `slope` px per column.
+    fn tilted(width: u32, height: u32, slope: f64) -> (PixelGrid, NormalField) {
+        let grid = PixelGrid::new(width, height, &vec![true; (width * height) as usize]);
+        let length = (slope * slope + 1.0).sqrt();
+        let normal = [slope / length, 0.0, 1.0 / length];
+        let field = NormalField::from_world(&grid, &vec![normal; grid.n_pixels()], Projection::Orthographic).unwrap();
+        (grid, field)
+    }
+
+    fn depths(grid: &PixelGrid, depth_at: impl Fn(u32, u32) -> f64) -> Vec<f64> {
+        grid.pixels.iter().map(|&(row, col)| depth_at(row, col)).collect()
+    }
+
+    #[test]
+    fn a_piece_behind_a_depth_step_is_detached_and_a_steep_slope_the_normals_predict_is_not() {
+        let (grid, field) = tilted(10, 6, 3.0);
+        // The slope the normals predict, even at 3 px per column: one piece.
+        let ramp = depths(&grid, |_, col| 3.0 * col as f64);
+        assert!(detached_pixels(&grid, &field, &ramp, 1.0, 0.0).iter().all(|&d| !d));
+        // Columns 7–9 stepped 30 px back: detached at a 20 px threshold, not at 40 px.
+        let stepped = depths(&grid, |_, col| 3.0 * col as f64 + if col >= 7 { 30.0 } else { 0.0 });
+        let detached = detached_pixels(&grid, &field, &stepped, 20.0, 0.0);
+        for (&(_, col), &d) in grid.pixels.iter().zip(&detached) {
+            assert_eq!(d, col >= 7, "column {col}");
+        }
+        assert!(detached_pixels(&grid, &field, &stepped, 40.0, 0.0).iter().all(|&d| !d));
+        // Two equal pieces: the one holding the first pixel is the main one.
+        let halves = depths(&grid, |_, col| 3.0 * col as f64 + if col >= 5 { 30.0 } else { 0.0 });
+        let detached = detached_pixels(&grid, &field, &halves, 20.0, 0.0);
+        for (&(_, col), &d) in grid.pixels.iter().zip(&detached) {
+            assert_eq!(d, col >= 5, "column {col}");
+        }
+    }
+
+    #[test]
+    fn a_band_of_grazing_pixels_joins_no_pieces_when_asked() {
+        // Columns 0–4 and 6–9 face the camera, column 5 is grazing (|n_z| 0.045) and steps
+        // 15 px twice: within a 25 px jump of what the normals predict (half the clamped slope).
+        let grid = PixelGrid::new(10, 6, &vec![true; 60]);
+        let grazing = [0.999f64, 0.0, (1.0f64 - 0.999 * 0.999).sqrt()];
+        let normals: Vec<[f64; 3]> = grid.pixels.iter().map(|&(_, col)| if col == 5 { grazing } else { [0.0, 0.0, 1.0] }).collect();
+        let field = NormalField::from_world(&grid, &normals, Projection::Orthographic).unwrap();
+        let z = depths(&grid, |_, col| match col {
+            0..=4 => 0.0,
+            5 => 15.0,
+            _ => 30.0,
+        });
+        assert!(detached_pixels(&grid, &field, &z, 25.0, 0.0).iter().all(|&d| !d), "every link counts: one piece");
+        let detached = detached_pixels(&grid, &field, &z, 25.0, 0.1);
+        for (&(_, col), &d) in grid.pixels.iter().zip(&detached) {
+            assert_eq!(d, col >= 5, "column {col}: the band and the piece beyond it are cut off");
+        }
+    }
+
+    #[test]
+    fn grazing_normals_predict_at_most_the_clamped_slope() {
+        // |n_z| 0.02 alone would predict a 50 px step per column; the clamp allows 10 px, so a
+        // 50 px step is a jump of 40 px beyond the prediction.
+        let (grid, field) = tilted(4, 3, 50.0);
+        let ramp = depths(&grid, |_, col| if col >= 2 { 50.0 } else { 0.0 });
+        assert!(detached_pixels(&grid, &field, &ramp, 30.0, 0.0).iter().any(|&d| d));
+        assert!(detached_pixels(&grid, &field, &ramp, 41.0, 0.0).iter().all(|&d| !d));
+    }
 }

@@ -16,7 +16,7 @@ pub enum Facing {
 
 /// Steepest slope |∂z/∂x| a normal predicts in [`DepthJumps`] (|n_z| clamped at 0.1): faces
 /// steeper than that are already dropped by any `min_abs_normal_z` above 0.1.
-const MAX_PREDICTED_SLOPE: f64 = 10.0;
+pub(crate) const MAX_PREDICTED_SLOPE: f64 = 10.0;
 
 /// Drops faces that span a depth discontinuity: an edge whose depth change differs from the
 /// change the normals at its two ends predict by more than `max_jump` (the frame's units).

@@ -386,6 +386,14 @@ econ_engine::params! {
         /// a scale σ the body's pull on a pixel fades as 1 / (1 + r²/σ²) of the distance r between
         /// the integrated surface and the prior, so loose garments are not dragged onto the body.
         prior_robust_scale: f64 = 0.0,
+        /// With a robust prior: pieces of a side that depth jumps larger than this (world units; the change beyond what
+        /// the normals predict, as `max_depth_jump`) cut off from the side's largest piece keep the quadratic prior,
+        /// since nothing else places them in depth (a shin seen between the other leg and the silhouette). 0 = off.
+        detached_prior_jump: f64 = 0.0,
+        /// Links touching a pixel with |n_z| below this do not join pieces for `detached_prior_jump` (along a
+        /// silhouette both surfaces turn steep and meet, and a one-pixel band there would join a leg to the skirt
+        /// beside it). 0 = every link counts.
+        detached_min_normal_z: f64 = 0.0,
         /// Drop pixels where the front depth is not in front of the back depth.
         cut_intersection: bool = true,
         /// Units of the output depths and meshes ("px" or "world"; world = width/2 px per unit, 256 at 512²).
@@ -415,6 +423,8 @@ impl Params for DbiniParams {
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
         non_negative(&mut p, "prior_robust_scale", self.prior_robust_scale);
+        non_negative(&mut p, "detached_prior_jump", self.detached_prior_jump);
+        non_negative(&mut p, "detached_min_normal_z", self.detached_min_normal_z);
         non_negative(&mut p, "max_depth_jump", self.max_depth_jump);
         p.extend(choice_problems(&self.units, &self.preconditioner));
         if !(self.min_face_normal_z.is_finite() && (0.0..1.0).contains(&self.min_face_normal_z)) {
@@ -534,6 +544,8 @@ impl Node for DbiniNode {
             silhouette_max_normal_z: params.silhouette_max_normal_z,
             lambda_back_normal: params.lambda_back_normal,
             prior_robust_px: params.prior_robust_scale * world_scale,
+            detached_jump_px: params.detached_prior_jump * world_scale,
+            detached_min_normal_z: params.detached_min_normal_z,
         };
         let mut monitor = irls_monitor(ctx);
         let result = dbini(&grid, &field_front, &field_back, &p_front, &p_back, &lambdas, &settings, &mut monitor)

@@ -126,6 +126,10 @@ pub struct CoverRule {
     pub visibility_tolerance: f64,
     /// Also remove the pieces left that lie wholly inside the clothed volume.
     pub drop_enclosed_pieces: bool,
+    /// Also remove body vertices that lie more than this in front of the clothed front surface
+    /// or behind the clothed back surface (over the 3×3 pixels around their projection): the
+    /// images see through the place they claim, so the fitted body is wrong there. 0 = off.
+    pub outside_margin: f64,
 }
 
 /// What [`cut_covered`] removed.
@@ -143,7 +147,10 @@ pub struct CoverReport {
 /// maps do not see them either, and they fill what the 2.5D surfaces miss. Then, with
 /// `drop_enclosed_pieces`, every connected piece left whose vertices all project inside both
 /// clothed maps, more than `margin` behind the front and before the back surface, goes too
-/// (e.g. inner thighs under a skirt).
+/// (e.g. inner thighs under a skirt). With `outside_margin` > 0, vertices outside the clothed
+/// depth interval of their pixel by more than that go as well (a limb the body fit placed at
+/// another depth than the images show it, which the completion would keep beside the
+/// integrated one).
 pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result<(Mesh, CoverReport), GeometryError> {
     let width = check_front_grid_maps(&[
         ("cloth_front", maps.cloth_front),
@@ -194,7 +201,11 @@ pub fn cut_covered(mesh: &Mesh, maps: &CoverMaps<'_>, rule: CoverRule) -> Result
         // Comparisons with NaN are false: a vertex off the body renders stays.
         let covered_front = seen_from_front && block(maps.cloth_front, i, j, false) > z + rule.margin && back < z;
         let covered_back = seen_from_back && block(maps.cloth_back, i, j, true) < z - rule.margin && front > z;
-        *r = covered_front || covered_back;
+        // In front of the nearest clothed front depth around it, or behind the farthest back one.
+        let outside = rule.outside_margin > 0.0
+            && (z > block(maps.cloth_front, i, j, true) + rule.outside_margin
+                || z < block(maps.cloth_back, i, j, false) - rule.outside_margin);
+        *r = covered_front || covered_back || outside;
     }
     let n_covered_vertices = remove.iter().filter(|&&r| r).count();
     let mut cut = remove_faces_by_vertex_mask(mesh, &remove, FaceRemoval::AnyVertex)?;
@@ -238,12 +249,18 @@ econ_engine::params! {
         /// Also remove the pieces left wholly between the clothed front and back surfaces, more
         /// than `margin` from both along the view axis.
         drop_enclosed_pieces: bool = false,
+        /// Also remove the body vertices that lie more than this in front of the clothed front surface or behind
+        /// the clothed back surface (world units; the images see through where they are: a limb the fit put at
+        /// another depth, which would stand beside the integrated one). 0 = off.
+        outside_margin: f64 = 0.0,
     }
 }
 impl Params for CutCoveredParams {
     fn validate(&self) -> Vec<ParamProblem> {
         let mut problems = vec![];
-        for (field, value) in [("margin", self.margin), ("visibility_tolerance", self.visibility_tolerance)] {
+        for (field, value) in
+            [("margin", self.margin), ("visibility_tolerance", self.visibility_tolerance), ("outside_margin", self.outside_margin)]
+        {
             if !(value.is_finite() && value >= 0.0) {
                 problems.push(ParamProblem::new(field, "must be finite and ≥ 0"));
             }
@@ -289,6 +306,7 @@ impl Node for CutCoveredNode {
             margin: params.margin,
             visibility_tolerance: params.visibility_tolerance,
             drop_enclosed_pieces: params.drop_enclosed_pieces,
+            outside_margin: params.outside_margin,
         };
         let (cut, report) = cut_covered(mesh, &maps, rule).map_err(|e| NodeError::invalid(e.to_string()))?;
         let mut stats = Metrics::default();
@@ -412,7 +430,7 @@ mod tests {
         CoverMaps { cloth_front: &m[0], cloth_back: &m[1], body_front: &m[2], body_back: &m[3] }
     }
 
-    const RULE: CoverRule = CoverRule { margin: 0.04, visibility_tolerance: 0.01, drop_enclosed_pieces: false };
+    const RULE: CoverRule = CoverRule { margin: 0.04, visibility_tolerance: 0.01, drop_enclosed_pieces: false, outside_margin: 0.0 };
 
     #[test]
     fn the_body_under_loose_clothing_goes_and_tight_or_hidden_body_stays() {
@@ -437,6 +455,24 @@ mod tests {
         assert_eq!(report.n_enclosed_pieces, 1);
         assert_eq!(cut.positions.len(), 25);
         assert!(cut.positions.iter().all(|p| p[1] > 0.0 && p[0] > 0.0), "only the torso stays");
+    }
+
+    #[test]
+    fn body_outside_the_clothed_depth_interval_goes_only_when_asked() {
+        let (mut body, m) = scene();
+        // The torso square moved 0.1 toward the front camera: 0.09 in front of its shirt, where
+        // the front image sees the shirt, so the fitted body is wrong there.
+        for p in body.positions.iter_mut().filter(|p| p[0] > 0.0 && p[1] > 0.0) {
+            p[2] = 0.1;
+        }
+        let (_, report) = cut_covered(&body, &maps(&m), RULE).unwrap();
+        assert_eq!(report.n_covered_vertices, 25, "off: only the leg under the skirt goes");
+        let (cut, report) = cut_covered(&body, &maps(&m), CoverRule { outside_margin: 0.04, ..RULE }).unwrap();
+        assert_eq!(report.n_covered_vertices, 50, "the leg and the displaced torso go");
+        assert!(cut.positions.iter().all(|p| p[1] < 0.0), "only the hidden piece stays");
+        // A margin beyond the 0.09 keeps the torso.
+        let (_, report) = cut_covered(&body, &maps(&m), CoverRule { outside_margin: 0.1, ..RULE }).unwrap();
+        assert_eq!(report.n_covered_vertices, 25);
     }
 
     #[test]

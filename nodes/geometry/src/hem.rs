@@ -20,6 +20,12 @@ pub struct HemRule {
     /// At least one of the two edges must lie farther than this off the body (or where the body
     /// is absent): crossed feet end on one row far apart too, but on the body.
     pub body_margin: f64,
+    /// Where the body's silhouette ends within this of the edge's row (world units), the edge
+    /// is the bottom of a foot, not a hem: striding feet end on one row far apart too.
+    pub sole_margin: f64,
+    /// A hem runs across at least this many world units of adjacent columns (edges in
+    /// neighbouring columns at most two rows apart); shorter runs are where limbs cross.
+    pub min_width: f64,
 }
 
 /// The body's renders [`hem_floor`] compares the edges with (world Z on the front grid).
@@ -31,9 +37,11 @@ pub struct BodyDepths<'a> {
 /// The floor tiles (two triangles each, normals −y) for the open hems of `front`/`back`
 /// (clothed depths, world Z on the front pixel grid of ECON's orthographic frame, NaN outside).
 /// Per column, a front edge and a back edge at most one row apart and more than `min_gap` apart
-/// in depth, one of them more than `body_margin` off the body, get tiles one pixel square
-/// between them, at the lower edge's height, except where a surface continues below both edges
-/// (a leg through the hem): its depth span stays open.
+/// in depth, one of them more than `body_margin` off the body and neither within `sole_margin`
+/// of where the body's silhouette ends (a foot), in a run at least `min_width` wide across
+/// adjacent columns, get tiles one pixel square between them, at the lower edge's height,
+/// except where a surface continues below both edges (a leg through the hem): its depth span
+/// stays open.
 pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule: HemRule) -> Result<Mesh, GeometryError> {
     let width = check_front_grid_maps(&[
         ("cloth_front", front),
@@ -66,6 +74,12 @@ pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule:
         mesh.triangles.push([base, base + 1, base + 2]);
         mesh.triangles.push([base, base + 2, base + 3]);
     };
+    let body_at = |i: usize, j: usize| j < h && body.front.depth[j * w + i].is_finite();
+    let sole_rows = (rule.sole_margin / px).ceil() as usize;
+    // The body's silhouette ends (a sole) in column `i` within `sole_rows` of row `j`.
+    let sole_near = |i: usize, j: usize| (j.saturating_sub(sole_rows)..=(j + sole_rows).min(h - 1)).any(|b| body_at(i, b) && !body_at(i, b + 1));
+    // The open edges: (column, row, front Z, back Z).
+    let mut edges: Vec<(usize, usize, f64, f64)> = Vec::new();
     for i in 0..w {
         for jf in 0..h {
             // Front edge: the surface below steps away from the front camera (smaller Z).
@@ -88,19 +102,58 @@ pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule:
                     continue;
                 }
                 let j = jf.max(jb);
-                // A surface through the hem (a leg) keeps its span open.
-                let (leg_front, leg_back) = (at(front, i, j + 1), at(back, i, j + 1));
-                let leg = (leg_front.is_finite() && leg_back.is_finite()).then_some((leg_back - px, leg_front + px));
-                let n_tiles = ((z_front - z_back) / px).floor() as usize;
-                for k in 0..n_tiles {
-                    let z = z_back + (k as f64 + 0.5) * px;
-                    if leg.is_some_and(|(lo, hi)| z > lo && z < hi) {
-                        continue;
-                    }
-                    tile(x_of(i), y_of(j), z);
+                if sole_near(i, j) {
+                    continue;
                 }
+                edges.push((i, j, z_front, z_back));
                 break;
             }
+        }
+    }
+    // Runs of edges across adjacent columns (union-find over column neighbours two rows apart).
+    let mut parent: Vec<usize> = (0..edges.len()).collect();
+    fn root(parent: &mut [usize], mut e: usize) -> usize {
+        while parent[e] != e {
+            parent[e] = parent[parent[e]];
+            e = parent[e];
+        }
+        e
+    }
+    let mut column_start = 0; // first edge of the previous column
+    for e in 0..edges.len() {
+        let (i, j, _, _) = edges[e];
+        while edges[column_start].0 + 1 < i {
+            column_start += 1;
+        }
+        for f in column_start..e {
+            if edges[f].0 + 1 == i && edges[f].1.abs_diff(j) <= 2 {
+                let (a, b) = (root(&mut parent, e), root(&mut parent, f));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut columns_of_run: std::collections::HashMap<usize, std::collections::BTreeSet<usize>> = Default::default();
+    for e in 0..edges.len() {
+        let r = root(&mut parent, e);
+        columns_of_run.entry(r).or_default().insert(edges[e].0);
+    }
+    let min_columns = (rule.min_width / px).ceil() as usize;
+    for e in 0..edges.len() {
+        let r = root(&mut parent, e);
+        if columns_of_run[&r].len() < min_columns {
+            continue;
+        }
+        let (i, j, z_front, z_back) = edges[e];
+        // A surface through the hem (a leg) keeps its span open.
+        let (leg_front, leg_back) = (at(front, i, j + 1), at(back, i, j + 1));
+        let leg = (leg_front.is_finite() && leg_back.is_finite()).then_some((leg_back - px, leg_front + px));
+        let n_tiles = ((z_front - z_back) / px).floor() as usize;
+        for k in 0..n_tiles {
+            let z = z_back + (k as f64 + 0.5) * px;
+            if leg.is_some_and(|(lo, hi)| z > lo && z < hi) {
+                continue;
+            }
+            tile(x_of(i), y_of(j), z);
         }
     }
     Ok(mesh)
@@ -118,12 +171,24 @@ econ_engine::params! {
         /// One of the two edges must lie farther than this off the body's render, or off the
         /// body altogether (world units; crossed feet end on one row far apart too).
         body_margin: f64 = 0.02,
+        /// An edge within this of the body silhouette's lower end is a foot's sole, not a hem
+        /// (world units; 0.016 = 4 px at 512²).
+        sole_margin: f64 = 0.016,
+        /// A hem runs across at least this width of adjacent columns (world units; 0.03 ≈ 8 px
+        /// at 512²); narrower runs are where limbs cross.
+        min_width: f64 = 0.03,
     }
 }
 impl Params for HemFloorParams {
     fn validate(&self) -> Vec<ParamProblem> {
         let mut problems = vec![];
-        for (field, value) in [("min_gap", self.min_gap), ("max_step", self.max_step), ("body_margin", self.body_margin)] {
+        for (field, value) in [
+            ("min_gap", self.min_gap),
+            ("max_step", self.max_step),
+            ("body_margin", self.body_margin),
+            ("sole_margin", self.sole_margin),
+            ("min_width", self.min_width),
+        ] {
             if !(value.is_finite() && value > 0.0) {
                 problems.push(ParamProblem::new(field, "must be finite and > 0"));
             }
@@ -136,7 +201,7 @@ impl Params for HemFloorParams {
 pub struct HemFloorNode;
 impl Node for HemFloorNode {
     const KIND: &'static str = "mesh.hem_floor";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const DOC: &'static str = "Tiles a flat, downward-facing floor between the clothed front and back surfaces where both end \
         at the same row far apart in depth (a skirt's hem), so Poisson closes the clothing there instead of with a cap \
         sagging along the legs (not in ECON).";
@@ -156,7 +221,13 @@ impl Node for HemFloorNode {
         let front = inputs.get::<DepthMap>("cloth_front")?;
         let back = inputs.get::<DepthMap>("cloth_back")?;
         let body = BodyDepths { front: inputs.get::<DepthMap>("body_front")?, back: inputs.get::<DepthMap>("body_back")? };
-        let rule = HemRule { min_gap: params.min_gap, max_step: params.max_step, body_margin: params.body_margin };
+        let rule = HemRule {
+            min_gap: params.min_gap,
+            max_step: params.max_step,
+            body_margin: params.body_margin,
+            sole_margin: params.sole_margin,
+            min_width: params.min_width,
+        };
         let floor = hem_floor(front, back, &body, rule).map_err(|e| NodeError::invalid(e.to_string()))?;
         Ok(Outputs::new().with("mesh", floor))
     }
@@ -167,7 +238,7 @@ mod tests {
     use super::*;
     use econ_types::DepthKind;
 
-    const RULE: HemRule = HemRule { min_gap: 0.04, max_step: 0.04, body_margin: 0.02 };
+    const RULE: HemRule = HemRule { min_gap: 0.04, max_step: 0.04, body_margin: 0.02, sole_margin: 0.016, min_width: 0.03 };
 
     /// A 64² scene: a skirt (front Z 0.2, back −0.2) over rows 10–30, columns 10–40, with a leg
     /// (front 0.05, back −0.05) below it in columns 20–24, rows 31–50, whose last rows close
@@ -290,6 +361,43 @@ mod tests {
         let (front, back) = scene_with(true);
         let off_body = floor(&front, &back, false).unwrap();
         assert!(off_body.triangles.len() > without.triangles.len());
+    }
+
+    #[test]
+    fn feet_where_the_body_ends_get_no_floor_even_off_the_bodys_depth() {
+        // The body's silhouette ends on the feet's row, but its depths are far from the
+        // clothed ones (a loose shoe, a body placed a little off): the sole rule still holds.
+        let (front, back) = scene_with(true);
+        let (mut body_front, mut body_back) = body(false);
+        for j in 52..61 {
+            for i in 45..56 {
+                body_front.depth[j * 64 + i] = 0.0;
+                body_back.depth[j * 64 + i] = 0.0;
+            }
+        }
+        let with_feet = hem_floor(&front, &back, &BodyDepths { front: &body_front, back: &body_back }, RULE).unwrap();
+        let (front, back) = scene();
+        let without = floor(&front, &back, false).unwrap();
+        assert_eq!(with_feet.triangles.len(), without.triangles.len());
+    }
+
+    #[test]
+    fn runs_narrower_than_min_width_get_no_floor() {
+        // At 64² a column is 0.03125 wide: the skirt's 31 columns pass 0.2 (7 columns), the
+        // feet's 11 columns off the body pass too, and 0.4 (13 columns) leaves only the skirt.
+        let (front, back) = scene_with(true);
+        let (body_front, body_back) = body(false);
+        let count = |min_width: f64| {
+            hem_floor(&front, &back, &BodyDepths { front: &body_front, back: &body_back }, HemRule { min_width, ..RULE })
+                .unwrap()
+                .triangles
+                .len()
+        };
+        let (skirt_front, skirt_back) = scene();
+        let skirt_only = floor(&skirt_front, &skirt_back, false).unwrap().triangles.len();
+        assert!(count(0.2) > skirt_only);
+        assert_eq!(count(0.4), skirt_only);
+        assert_eq!(count(1.5), 0, "no run is 48 columns wide");
     }
 
     #[test]

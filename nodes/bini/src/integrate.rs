@@ -558,6 +558,9 @@ pub struct DbiniWeights {
     /// its front and back meet. 1 = every boundary pixel (ECON), also a skirt's hem or a
     /// sleeve's cuff, whose front and back are apart by the garment's opening.
     pub silhouette_max_normal_z: f64,
+    /// How the silhouette term ties a boundary pixel's two depths: [`SilhouetteRule::Meet`]
+    /// (ECON) or [`SilhouetteRule::Bound`].
+    pub silhouette_rule: SilhouetteRule,
     /// With a robust prior: pixels of a side that depth jumps larger than this (pixels) cut
     /// off from the side's largest piece keep the quadratic prior in the robust stage
     /// ([`detached_pixels`], found once, on the converged quadratic surface). Nothing but the
@@ -578,10 +581,40 @@ impl Default for DbiniWeights {
             lambda_back_normal: 1.0,
             prior_robust_px: 0.0,
             silhouette_max_normal_z: 1.0,
+            silhouette_rule: SilhouetteRule::Meet,
             detached_jump_px: 0.0,
             detached_min_normal_z: 0.0,
         }
     }
+}
+
+/// How d-BiNI's silhouette term ties the front and back depths of a boundary pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SilhouetteRule {
+    /// `λ_s (z_back − z_front)²`: the two depths meet (ECON).
+    Meet,
+    /// `λ_s max(0, z_back − z_front − g)²`: they lie at most `g` apart, the thickness a smooth
+    /// contour can have at a pixel whose centre is up to one pixel inside the silhouette. A
+    /// surface turning away from the view lies `2 d / |n_z|` in front of (behind) its contour
+    /// at a distance d inside it (a circular section of radius R: |n_z|² ≈ 2d/R, depth ≈
+    /// |n_z| R), so `g = 2 (1/|n_z,front| + 1/|n_z,back|)` px, each |n_z| floored at
+    /// [`CONTOUR_MIN_NORMAL_Z`]. A true contour is never pinched shut (on a 15 px shin its
+    /// boundary pixels' front and back are ~8 px apart), and a surface that integration carried
+    /// away from its contour (a leg below a skirt's hem, pulled toward the hem's depth) is
+    /// pulled back to within `g`. Solved as an active set: the term holds at the pixels whose
+    /// gap exceeded `g` at the last iterate.
+    Bound,
+}
+
+/// The smallest |n_z| the [`SilhouetteRule::Bound`] gap uses: at 0.1 one side may lie up to
+/// 20 px from the contour.
+pub const CONTOUR_MIN_NORMAL_Z: f64 = 0.1;
+
+/// The [`SilhouetteRule::Bound`] gap (pixels) of a boundary pixel with these normal
+/// z-components.
+pub fn contour_max_gap_px(nz_front: f64, nz_back: f64) -> f64 {
+    let side = |nz: f64| 2.0 / nz.abs().max(CONTOUR_MIN_NORMAL_Z);
+    side(nz_front) + side(nz_back)
 }
 
 /// Marks the pixels of one side outside its largest piece. Pieces are the connected sets of
@@ -659,6 +692,7 @@ pub fn dbini(
         lambda_back_normal,
         prior_robust_px,
         silhouette_max_normal_z,
+        silhouette_rule,
         detached_jump_px,
         detached_min_normal_z,
     } = *lambdas;
@@ -693,6 +727,17 @@ pub fn dbini(
             op.weight[n + i][SLOT_PARTNER] = lambda_silhouette;
         }
     }
+    // The largest `z_back − z_front` the silhouette term leaves alone, per pixel: 0 (meet) or
+    // the contour's gap (bound; the term is then active where the gap is exceeded).
+    let bound = silhouette_rule == SilhouetteRule::Bound;
+    let max_gap: Vec<f64> = (0..n)
+        .map(|i| if bound && boundary[i] { contour_max_gap_px(front.nz_vertical[i], back.nz_vertical[i]) } else { 0.0 })
+        .collect();
+    let silhouette_energy = |gap: f64, i: usize| {
+        let excess = if gap > max_gap[i] { gap - max_gap[i] } else if gap < 0.0 { gap } else { 0.0 };
+        excess * excess
+    };
+    let mut target_gap = vec![0.0; n];
     // Per-pixel prior weights, front pixels then back (0 where there is no prior).
     let mut prior_weight: Vec<f64> = (0..2 * n)
         .map(|j| {
@@ -729,7 +774,7 @@ pub fn dbini(
                     e += lambda_depth * prior_energy(z[n + i] - prior_back.value[i], robust_at(n + i));
                 }
                 if boundary[i] {
-                    e += lambda_silhouette * (z[n + i] - z[i]).powi(2);
+                    e += lambda_silhouette * silhouette_energy(z[n + i] - z[i], i);
                 }
             }
             e
@@ -747,6 +792,16 @@ pub fn dbini(
     let mut cg_iterations = 0;
     for iteration in 0..settings.max_iter {
         op.shift.copy_from_slice(&prior_weight);
+        if bound {
+            // Active set: the term holds where the last iterate's gap exceeds the bound.
+            for i in (0..n).filter(|&i| boundary[i]) {
+                let gap = z[n + i] - z[i];
+                let w = if gap > max_gap[i] || gap < 0.0 { lambda_silhouette } else { 0.0 };
+                target_gap[i] = if gap > max_gap[i] { max_gap[i] } else { 0.0 };
+                op.weight[i][SLOT_PARTNER] = w;
+                op.weight[n + i][SLOT_PARTNER] = w;
+            }
+        }
         assemble_side(grid, front, &w_front, 0, &mut op, &mut rhs);
         assemble_side(grid, back, &w_back, n, &mut op, &mut rhs);
         let (rhs_front, rhs_back) = rhs.split_at_mut(n);
@@ -758,6 +813,14 @@ pub fn dbini(
             }
             0.0
         });
+        if bound {
+            // λ_s (z_b − z_f − g)² where active: the back row's right side gains λ_s g, the front's loses it.
+            for i in (0..n).filter(|&i| boundary[i]) {
+                let pull = op.weight[i][SLOT_PARTNER] * target_gap[i];
+                rhs[i] -= pull;
+                rhs[n + i] += pull;
+            }
+        }
         let (z_front, z_back) = z.split_at_mut(n);
         // ECON's plain mean offset, in the robust stage too. (A Cauchy-weighted mean helped only
         // while the robust stage started early, VERSION 3; from the converged quadratic stage it

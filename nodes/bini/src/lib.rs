@@ -10,7 +10,8 @@ mod stencil;
 
 pub use grid::PixelGrid;
 pub use integrate::{
-    DbiniWeights, DepthPrior, IntegrationError, IrlsResult, IrlsSettings, NormalField, Projection, bini, dbini,
+    DbiniWeights, DepthPrior, IntegrationError, IrlsResult, IrlsSettings, NormalField, Projection, SilhouetteRule, bini,
+    contour_max_gap_px, dbini,
 };
 pub use mesh::{Facing, grid_mesh};
 pub use nodes::{

@@ -5,7 +5,7 @@ use econ_types::{Camera, DepthKind, DepthMap, Mask, Mesh, Metrics, NormalMap};
 
 use crate::grid::PixelGrid;
 use crate::integrate::{
-    DbiniWeights, DepthPrior, IntegrationError, IrlsSettings, NormalField, Projection, bini, dbini,
+    DbiniWeights, DepthPrior, IntegrationError, SilhouetteRule, IrlsSettings, NormalField, Projection, bini, dbini,
 };
 use crate::mesh::{DepthJumps, Facing, RimPrior, grid_mesh, occlusion_rims, snap_occlusion_rims};
 use crate::solver::Preconditioner;
@@ -378,6 +378,10 @@ econ_engine::params! {
         /// The silhouette term holds only where both normals of a boundary pixel have |n_z| at or below this
         /// (occluding contours, not a skirt's hem or a cuff, whose front and back are apart); 1 = all of ∂Ω_n (ECON).
         silhouette_max_normal_z: f64 = 1.0,
+        /// How the silhouette term ties a boundary pixel's depths: "meet" (front = back, ECON) or "bound" (at most
+        /// the thickness a smooth contour has up to a pixel inside its outline, 2 (1/|n_z,front| + 1/|n_z,back|) px:
+        /// true contours are not pinched, a surface carried away from its contour is pulled back).
+        silhouette_rule: String = "meet".to_string(),
         /// λ_nB: weight of the back normal term (energy only, as ECON).
         lambda_back_normal: f64 = 1.0,
         /// Prior inflation in world units: front prior moved toward the camera, back prior away (ECON: 0.02).
@@ -433,7 +437,20 @@ impl Params for DbiniParams {
         if parse_rim_treatment(&self.occlusion_rims).is_none() {
             p.push(ParamProblem::new("occlusion_rims", RIM_TREATMENT_CHOICES));
         }
+        if parse_silhouette_rule(&self.silhouette_rule).is_none() {
+            p.push(ParamProblem::new("silhouette_rule", SILHOUETTE_RULE_CHOICES));
+        }
         p
+    }
+}
+
+const SILHOUETTE_RULE_CHOICES: &str = "must be \"meet\" or \"bound\"";
+
+fn parse_silhouette_rule(name: &str) -> Option<SilhouetteRule> {
+    match name {
+        "meet" => Some(SilhouetteRule::Meet),
+        "bound" => Some(SilhouetteRule::Bound),
+        _ => None,
     }
 }
 
@@ -484,6 +501,8 @@ impl Node for DbiniNode {
         let (units, preconditioner) = solver_choices(&params.units, &params.preconditioner)?;
         let rim_treatment =
             parse_rim_treatment(&params.occlusion_rims).ok_or_else(|| NodeError::invalid(format!("occlusion_rims {RIM_TREATMENT_CHOICES}")))?;
+        let silhouette_rule = parse_silhouette_rule(&params.silhouette_rule)
+            .ok_or_else(|| NodeError::invalid(format!("silhouette_rule {SILHOUETTE_RULE_CHOICES}")))?;
         let front = inputs.get::<NormalMap>("normal_front")?;
         let back = inputs.get::<NormalMap>("normal_back")?;
         check_same_size("the back normal map", back.width, back.height, front)?;
@@ -542,6 +561,7 @@ impl Node for DbiniNode {
             lambda_depth: params.lambda_depth,
             lambda_silhouette: params.lambda_silhouette,
             silhouette_max_normal_z: params.silhouette_max_normal_z,
+            silhouette_rule,
             lambda_back_normal: params.lambda_back_normal,
             prior_robust_px: params.prior_robust_scale * world_scale,
             detached_jump_px: params.detached_prior_jump * world_scale,

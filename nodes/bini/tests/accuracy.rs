@@ -4,7 +4,7 @@
 mod support;
 
 use econ_bini::{
-    DbiniWeights, DepthPrior, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini,
+    DbiniWeights, DepthPrior, SilhouetteRule, contour_max_gap_px, IrlsSettings, NormalField, PixelGrid, Preconditioner, Projection, bini, dbini,
 };
 
 fn no_monitor() -> impl FnMut(usize, usize, f64) -> Result<(), econ_bini::IntegrationError> {
@@ -324,4 +324,50 @@ fn the_silhouette_term_can_be_limited_to_occluding_contours() {
     assert!(!same(&contours, &none) && !same(&contours, &all), "0.3 must keep a strict, non-empty part of ∂Ω");
     // The default is ECON's term on all of ∂Ω.
     assert_eq!(DbiniWeights::default().silhouette_max_normal_z, 1.0);
+}
+
+#[test]
+fn the_bound_silhouette_rule_leaves_contours_their_thickness() {
+    // The gap a contour may have: 2 px per side over |n_z|, floored at |n_z| = 0.1.
+    assert!((contour_max_gap_px(0.25, -0.25) - 16.0).abs() < 1e-12);
+    assert!((contour_max_gap_px(0.01, 0.5) - (20.0 + 4.0)).abs() < 1e-12);
+    let s = synthetic(false);
+    let n = s.grid.n_pixels();
+    // The boundary pixels the term holds on at |n_z| ≤ 0.2 (the ECON graphs' threshold).
+    let contour: Vec<usize> = s
+        .grid
+        .boundary()
+        .into_iter()
+        .enumerate()
+        .filter(|&(i, b)| b && s.front.nz_vertical[i].abs() <= 0.2 && s.back.nz_vertical[i].abs() <= 0.2)
+        .map(|(i, _)| i)
+        .collect();
+    assert!(contour.len() > 300, "{} contour pixels", contour.len());
+    let solve = |silhouette_rule: SilhouetteRule| {
+        let w = DbiniWeights {
+            lambda_silhouette: 1e-2,
+            silhouette_max_normal_z: 0.2,
+            silhouette_rule,
+            prior_robust_px: 2.56,
+            ..DbiniWeights::default()
+        };
+        dbini(&s.grid, &s.front, &s.back, &s.prior_front, &s.prior_back, &w, &econ_settings(), &mut no_monitor()).unwrap().z
+    };
+    // Mean |gap − GT gap| on the contour pixels (GT: ~8 px there).
+    let gap_error = |z: &[f64]| {
+        contour.iter().map(|&i| ((z[n + i] - z[i]) - (s.gt_back[i] - s.gt_front[i])).abs()).sum::<f64>() / contour.len() as f64
+    };
+    let (meet, bound) = (solve(SilhouetteRule::Meet), solve(SilhouetteRule::Bound));
+    let (meet_err, bound_err) = (gap_error(&meet), gap_error(&bound));
+    let errors = |z: &[f64]| pooled_errors(&[(&z[..n], &s.gt_front, 0.0), (&z[n..], &s.gt_back, 0.0)]);
+    let (meet_all, bound_all) = (errors(&meet), errors(&bound));
+    eprintln!(
+        "contour gap error meet {meet_err:.2} px, bound {bound_err:.2} px; MAE free meet {:.3}, bound {:.3} px",
+        meet_all.mae_free, bound_all.mae_free
+    );
+    // Measured (robust prior σ 2.56 px, as the ECON graphs): gap error 7.83 → 6.95 px, offset-free
+    // MAE 0.555 → 0.485 px. Meeting pinches the contours shut; the band leaves them their gap.
+    assert!(bound_err < 0.95 * meet_err, "bound {bound_err} vs meet {meet_err}");
+    assert!(bound_all.mae_free < 0.95 * meet_all.mae_free, "{} vs {}", bound_all.mae_free, meet_all.mae_free);
+    assert_eq!(DbiniWeights::default().silhouette_rule, SilhouetteRule::Meet);
 }

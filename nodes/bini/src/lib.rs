@@ -5,6 +5,7 @@ pub mod integrate;
 pub mod mesh;
 mod nodes;
 mod par;
+pub mod silhouette;
 mod solver;
 mod stencil;
 

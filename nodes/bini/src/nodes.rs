@@ -8,6 +8,7 @@ use crate::integrate::{
     DbiniWeights, DepthPrior, IntegrationError, SilhouetteRule, IrlsSettings, NormalField, Projection, bini, dbini,
 };
 use crate::mesh::{DepthJumps, Facing, RimPrior, grid_mesh, occlusion_rims, snap_occlusion_rims};
+use crate::silhouette::{FarSide, far_side_pixels};
 use crate::solver::Preconditioner;
 
 fn node_error(e: IntegrationError) -> NodeError {
@@ -382,6 +383,15 @@ econ_engine::params! {
         /// the thickness a smooth contour has up to a pixel inside its outline, 2 (1/|n_z,front| + 1/|n_z,back|) px:
         /// true contours are not pinched, a surface carried away from its contour is pulled back).
         silhouette_rule: String = "meet".to_string(),
+        /// Where the clothed silhouette follows the body's (within `far_side_mask_px`), a side that stands more than
+        /// this (world units) off the body (in front of the front prior, behind the back one) while the other side
+        /// lies within `far_side_near` of its prior is left out of that side's depth map and mesh: a leg below a
+        /// skirt's hem whose back integration carried with the hem's depth, which the body then fills. 0 = off.
+        far_side_drop: f64 = 0.0,
+        /// See `far_side_drop` (world units).
+        far_side_near: f64 = 0.04,
+        /// See `far_side_drop` (pixels).
+        far_side_mask_px: f64 = 3.0,
         /// λ_nB: weight of the back normal term (energy only, as ECON).
         lambda_back_normal: f64 = 1.0,
         /// Prior inflation in world units: front prior moved toward the camera, back prior away (ECON: 0.02).
@@ -423,6 +433,9 @@ impl Params for DbiniParams {
         let mut p = settings_problems(self.k, self.max_iter, self.tol, self.cg_tol, self.cg_max_iter);
         non_negative(&mut p, "lambda_depth", self.lambda_depth);
         non_negative(&mut p, "lambda_silhouette", self.lambda_silhouette);
+        non_negative(&mut p, "far_side_drop", self.far_side_drop);
+        non_negative(&mut p, "far_side_near", self.far_side_near);
+        non_negative(&mut p, "far_side_mask_px", self.far_side_mask_px);
         non_negative(&mut p, "silhouette_max_normal_z", self.silhouette_max_normal_z);
         non_negative(&mut p, "lambda_back_normal", self.lambda_back_normal);
         non_negative(&mut p, "thickness", self.thickness);
@@ -595,26 +608,44 @@ impl Node for DbiniNode {
         } else {
             vec![true; n]
         };
-        let depth_out = |z: &[f64]| match units {
-            Units::Px => depth_map_from(&grid, z, &keep, DepthKind::AxialPx),
+        // Per side: the pixels off the body where the other side is on it go too.
+        let (mut keep_front_side, mut keep_back_side) = (keep.clone(), keep.clone());
+        let mut n_far_side = None;
+        if params.far_side_drop > 0.0 {
+            let rule = FarSide {
+                far_px: params.far_side_drop * world_scale,
+                near_px: params.far_side_near * world_scale,
+                mask_tolerance_px: params.far_side_mask_px,
+            };
+            let (far_front, far_back) = far_side_pixels(&grid, z_front, z_back, &p_front, &p_back, rule);
+            for (k, far) in keep_front_side.iter_mut().zip(&far_front) {
+                *k &= !far;
+            }
+            for (k, far) in keep_back_side.iter_mut().zip(&far_back) {
+                *k &= !far;
+            }
+            n_far_side = Some((far_front.iter().filter(|&&f| f).count(), far_back.iter().filter(|&&f| f).count()));
+        }
+        let depth_out = |z: &[f64], keep: &[bool]| match units {
+            Units::Px => depth_map_from(&grid, z, keep, DepthKind::AxialPx),
             Units::World => {
                 let world_z: Vec<f64> = z.iter().map(|d| -d / scale).collect();
-                depth_map_from(&grid, &world_z, &keep, DepthKind::WorldZ)
+                depth_map_from(&grid, &world_z, keep, DepthKind::WorldZ)
             }
         };
         fn jumps(normal: &[[f64; 3]], max_jump: f64) -> Option<DepthJumps<'_>> {
             (max_jump > 0.0).then_some(DepthJumps { normal, max_jump })
         }
-        let without_rims = |z: &[f64], normal: &[[f64; 3]], facing: Facing, prior: &DepthPrior| -> (Vec<bool>, usize) {
+        let without_rims = |z: &[f64], normal: &[[f64; 3]], facing: Facing, prior: &DepthPrior, keep: &[bool]| -> (Vec<bool>, usize) {
             if rim_treatment != RimTreatment::Drop {
-                return (keep.clone(), 0);
+                return (keep.to_vec(), 0);
             }
             let rims = occlusion_rims(&grid, z, normal, facing, rim_prior(prior));
             let n_rims = rims.iter().filter(|&&r| r).count();
             (keep.iter().zip(rims).map(|(&k, rim)| k && !rim).collect(), n_rims)
         };
-        let (keep_front, n_dropped_front) = without_rims(z_front, &normal_front, Facing::TowardCamera, &p_front);
-        let (keep_back, n_dropped_back) = without_rims(z_back, &normal_back, Facing::AwayFromCamera, &p_back);
+        let (keep_front, n_dropped_front) = without_rims(z_front, &normal_front, Facing::TowardCamera, &p_front, &keep_front_side);
+        let (keep_back, n_dropped_back) = without_rims(z_back, &normal_back, Facing::AwayFromCamera, &p_back, &keep_back_side);
         if rim_treatment == RimTreatment::Drop {
             n_rim_px = Some((n_dropped_front, n_dropped_back));
         }
@@ -640,13 +671,17 @@ impl Node for DbiniNode {
         stats.insert("energy", *result.energies.last().unwrap_or(&f64::NAN));
         stats.insert("n_pixels", n as f64);
         stats.insert("n_intersecting_px", n_intersecting as f64);
+        if let Some((n_front, n_back)) = n_far_side {
+            stats.insert("n_far_side_px_front", n_front as f64);
+            stats.insert("n_far_side_px_back", n_back as f64);
+        }
         if let Some((n_front, n_back)) = n_rim_px {
             stats.insert("n_rim_px_front", n_front as f64);
             stats.insert("n_rim_px_back", n_back as f64);
         }
         Ok(Outputs::new()
-            .with("depth_front", depth_out(z_front))
-            .with("depth_back", depth_out(z_back))
+            .with("depth_front", depth_out(z_front, &keep_front_side))
+            .with("depth_back", depth_out(z_back, &keep_back_side))
             .with("mesh_front", mesh_front)
             .with("mesh_back", mesh_back)
             .with("stats", stats))

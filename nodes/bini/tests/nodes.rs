@@ -182,9 +182,9 @@ fn invalid_params_are_reported_per_field() {
     let reg = registry();
     let node = reg.node("dbini").unwrap();
     let params =
-        node.parse_params("(k: -1.0, max_iter: 0, lambda_depth: -1.0, min_face_normal_z: 1.5, occlusion_rims: \"snapp\", silhouette_rule: \"touch\")").unwrap();
+        node.parse_params("(k: -1.0, max_iter: 0, lambda_depth: -1.0, min_face_normal_z: 1.5, occlusion_rims: \"snapp\", silhouette_rule: \"touch\", far_side_drop: -1.0)").unwrap();
     let fields: Vec<String> = params.validate().into_iter().map(|p| p.field).collect();
-    assert_eq!(fields, ["k", "max_iter", "lambda_depth", "min_face_normal_z", "occlusion_rims", "silhouette_rule"]);
+    assert_eq!(fields, ["k", "max_iter", "lambda_depth", "far_side_drop", "min_face_normal_z", "occlusion_rims", "silhouette_rule"]);
     assert!(node.parse_params("(kk: 1.0)").is_err());
 }
 

@@ -201,3 +201,45 @@ fn depth_error_node_reports_offset_free_and_absolute_errors() {
     // est − gt = 5 ± 1: absolute MAE 5, offset-free (offset −5) MAE 1; exact in f32.
     assert!((m["mae_px"] - 5.0).abs() < 1e-9 && (m["mae_offset_free_px"] - 1.0).abs() < 1e-9, "{m:?}");
 }
+
+#[test]
+fn far_side_drop_leaves_out_a_back_that_stands_off_its_prior_where_the_front_is_on_it() {
+    let (front, depth_front_px) = sphere(64, 30.0, 24.0, false);
+    let (back, depth_back_px) = sphere(64, 30.0, 24.0, true);
+    let scale = 32.0;
+    let to_world = |d: &[f64]| DepthMap {
+        width: 64,
+        height: 64,
+        kind: DepthKind::WorldZ,
+        depth: d.iter().map(|v| (-v / scale) as f32).collect(),
+    };
+    // The back prior 20 px toward the front camera on the left half and 20 px away on the right
+    // (its mean stays right): the integrated back stands 20 px behind it on the left.
+    let shifted_back: Vec<f64> =
+        depth_back_px.iter().enumerate().map(|(i, d)| if i % 64 < 32 { d - 20.0 } else { d + 20.0 }).collect();
+    let mut inputs = Inputs::default();
+    inputs.insert("prior_front", to_world(&depth_front_px));
+    inputs.insert("prior_back", to_world(&shifted_back));
+    inputs.insert("normal_front", front);
+    inputs.insert("normal_back", back);
+    let finite = |m: &DepthMap| m.depth.iter().filter(|d| d.is_finite()).count();
+    let off = run("dbini", "(thickness: 0.0)", &inputs).unwrap();
+    // 0.3 world units = 9.6 px here; the front must lie within 0.1 (3.2 px) of its prior.
+    let on = run("dbini", "(thickness: 0.0, far_side_drop: 0.3, far_side_near: 0.1)", &inputs).unwrap();
+    let stats = on.get::<Metrics>("stats").unwrap();
+    let (n_front, n_back) = (stats.values["n_far_side_px_front"], stats.values["n_far_side_px_back"]);
+    assert_eq!(n_front, 0.0);
+    assert!(n_back > 300.0, "{n_back} back pixels left out");
+    let (back_off, back_on) = (off.get::<DepthMap>("depth_back").unwrap(), on.get::<DepthMap>("depth_back").unwrap());
+    assert_eq!(finite(back_off) - finite(back_on), n_back as usize);
+    // Only on the left half, and the front is untouched.
+    for (i, (a, b)) in back_off.depth.iter().zip(&back_on.depth).enumerate() {
+        if a.is_finite() && !b.is_finite() {
+            assert!(i % 64 < 32, "pixel {i} left out on the right half");
+        }
+    }
+    let (front_off, front_on) = (off.get::<DepthMap>("depth_front").unwrap(), on.get::<DepthMap>("depth_front").unwrap());
+    assert!(front_off.depth.iter().zip(&front_on.depth).all(|(a, b)| a.to_bits() == b.to_bits()));
+    let (mesh_off, mesh_on) = (off.get::<Mesh>("mesh_back").unwrap(), on.get::<Mesh>("mesh_back").unwrap());
+    assert!(mesh_on.n_triangles() < mesh_off.n_triangles());
+}

@@ -67,23 +67,34 @@ fn bini_node_outputs_depth_mesh_and_stats_for_a_sphere_cap() {
     assert!(stats.values["irls_iterations"] >= 1.0);
 }
 
-#[test]
-fn dbini_node_in_world_units_puts_front_before_back_and_orients_meshes_outward() {
+/// World units of the 64² sphere cases: width / 2 = 32 px per unit (256 at 512²).
+const SPHERE_PX_PER_UNIT: f64 = 32.0;
+
+/// `dbini` inputs for a whole 64² sphere (radius 30 px, cap 24 px) seen from the front and
+/// the back, with its exact depths as priors, the back prior changed by `back_prior(pixel,
+/// depth_px)`; and the front depth in px.
+fn sphere_dbini_inputs(back_prior: impl Fn(usize, f64) -> f64) -> (Inputs, Vec<f64>) {
     let (front, depth_front_px) = sphere(64, 30.0, 24.0, false);
     let (back, depth_back_px) = sphere(64, 30.0, 24.0, true);
-    // Priors in world Z at 256 px per unit... here width/2 = 32 px per unit.
-    let scale = 32.0;
     let to_world = |d: &[f64]| DepthMap {
         width: 64,
         height: 64,
         kind: DepthKind::WorldZ,
-        depth: d.iter().map(|v| (-v / scale) as f32).collect(),
+        depth: d.iter().map(|v| (-v / SPHERE_PX_PER_UNIT) as f32).collect(),
     };
+    let prior_back: Vec<f64> = depth_back_px.iter().enumerate().map(|(i, &d)| back_prior(i, d)).collect();
     let mut inputs = Inputs::default();
     inputs.insert("prior_front", to_world(&depth_front_px));
-    inputs.insert("prior_back", to_world(&depth_back_px));
+    inputs.insert("prior_back", to_world(&prior_back));
     inputs.insert("normal_front", front);
     inputs.insert("normal_back", back);
+    (inputs, depth_front_px)
+}
+
+#[test]
+fn dbini_node_in_world_units_puts_front_before_back_and_orients_meshes_outward() {
+    let (inputs, depth_front_px) = sphere_dbini_inputs(|_, d| d);
+    let scale = SPHERE_PX_PER_UNIT;
     let out = run("dbini", "(thickness: 0.0)", &inputs).unwrap();
     let f = out.get::<DepthMap>("depth_front").unwrap();
     let b = out.get::<DepthMap>("depth_back").unwrap();
@@ -204,24 +215,9 @@ fn depth_error_node_reports_offset_free_and_absolute_errors() {
 
 #[test]
 fn far_side_drop_leaves_out_a_back_that_stands_off_its_prior_where_the_front_is_on_it() {
-    let (front, depth_front_px) = sphere(64, 30.0, 24.0, false);
-    let (back, depth_back_px) = sphere(64, 30.0, 24.0, true);
-    let scale = 32.0;
-    let to_world = |d: &[f64]| DepthMap {
-        width: 64,
-        height: 64,
-        kind: DepthKind::WorldZ,
-        depth: d.iter().map(|v| (-v / scale) as f32).collect(),
-    };
     // The back prior 20 px toward the front camera on the left half and 20 px away on the right
     // (its mean stays right): the integrated back stands 20 px behind it on the left.
-    let shifted_back: Vec<f64> =
-        depth_back_px.iter().enumerate().map(|(i, d)| if i % 64 < 32 { d - 20.0 } else { d + 20.0 }).collect();
-    let mut inputs = Inputs::default();
-    inputs.insert("prior_front", to_world(&depth_front_px));
-    inputs.insert("prior_back", to_world(&shifted_back));
-    inputs.insert("normal_front", front);
-    inputs.insert("normal_back", back);
+    let (inputs, _) = sphere_dbini_inputs(|i, d| if i % 64 < 32 { d - 20.0 } else { d + 20.0 });
     let finite = |m: &DepthMap| m.depth.iter().filter(|d| d.is_finite()).count();
     let off = run("dbini", "(thickness: 0.0)", &inputs).unwrap();
     // 0.3 world units = 9.6 px here; the front must lie within 0.1 (3.2 px) of its prior.

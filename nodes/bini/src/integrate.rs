@@ -593,16 +593,18 @@ impl Default for DbiniWeights {
 pub enum SilhouetteRule {
     /// `λ_s (z_back − z_front)²`: the two depths meet (ECON).
     Meet,
-    /// `λ_s max(0, z_back − z_front − g)²`: they lie at most `g` apart, the thickness a smooth
-    /// contour can have at a pixel whose centre is up to one pixel inside the silhouette. A
+    /// `λ_s d²`, d the distance of `z_back − z_front` from the band `[0, g]`: they lie at most
+    /// `g` apart, the thickness a smooth contour can have at a pixel whose centre is up to one
+    /// pixel inside the silhouette, and do not cross (with an upper bound alone the whole back
+    /// surface drifted forward in the robust stage, where nothing else fixes its offset). A
     /// surface turning away from the view lies `2 d / |n_z|` in front of (behind) its contour
     /// at a distance d inside it (a circular section of radius R: |n_z|² ≈ 2d/R, depth ≈
     /// |n_z| R), so `g = 2 (1/|n_z,front| + 1/|n_z,back|)` px, each |n_z| floored at
     /// [`CONTOUR_MIN_NORMAL_Z`]. A true contour is never pinched shut (on a 15 px shin its
     /// boundary pixels' front and back are ~8 px apart), and a surface that integration carried
     /// away from its contour (a leg below a skirt's hem, pulled toward the hem's depth) is
-    /// pulled back to within `g`. Solved as an active set: the term holds at the pixels whose
-    /// gap exceeded `g` at the last iterate.
+    /// pulled back to within `g`. Solved as an active set: the term holds, toward the band's
+    /// nearer end, at the pixels whose gap left the band at the last iterate.
     Bound,
 }
 
@@ -793,7 +795,7 @@ pub fn dbini(
     for iteration in 0..settings.max_iter {
         op.shift.copy_from_slice(&prior_weight);
         if bound {
-            // Active set: the term holds where the last iterate's gap exceeds the bound.
+            // Active set: the term holds where the last iterate's gap left the band [0, bound].
             for i in (0..n).filter(|&i| boundary[i]) {
                 let gap = z[n + i] - z[i];
                 let w = if gap > max_gap[i] || gap < 0.0 { lambda_silhouette } else { 0.0 };

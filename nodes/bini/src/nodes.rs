@@ -379,9 +379,9 @@ econ_engine::params! {
         /// The silhouette term holds only where both normals of a boundary pixel have |n_z| at or below this
         /// (occluding contours, not a skirt's hem or a cuff, whose front and back are apart); 1 = all of ∂Ω_n (ECON).
         silhouette_max_normal_z: f64 = 1.0,
-        /// How the silhouette term ties a boundary pixel's depths: "meet" (front = back, ECON) or "bound" (at most
-        /// the thickness a smooth contour has up to a pixel inside its outline, 2 (1/|n_z,front| + 1/|n_z,back|) px:
-        /// true contours are not pinched, a surface carried away from its contour is pulled back).
+        /// How the silhouette term ties a boundary pixel's depths: "meet" (front = back, ECON) or "bound" (apart by
+        /// 0 up to the thickness a smooth contour has up to a pixel inside its outline, 2 (1/|n_z,front| +
+        /// 1/|n_z,back|) px: true contours are not pinched, a surface carried away from its contour is pulled back).
         silhouette_rule: String = "meet".to_string(),
         /// Where the clothed silhouette follows the body's (within `far_side_mask_px`), a side that stands more than
         /// this (world units) off the body (in front of the front prior, behind the back one) while the other side

@@ -8,6 +8,7 @@ use econ_types::{Camera, DepthMap, Mesh, Projection};
 
 use crate::cut::check_front_grid_maps;
 use crate::error::GeometryError;
+use crate::topology::DisjointSets;
 
 /// Thresholds of [`hem_floor`], in world units.
 #[derive(Debug, Clone, Copy)]
@@ -111,14 +112,7 @@ pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule:
         }
     }
     // Runs of edges across adjacent columns (union-find over column neighbours two rows apart).
-    let mut parent: Vec<usize> = (0..edges.len()).collect();
-    fn root(parent: &mut [usize], mut e: usize) -> usize {
-        while parent[e] != e {
-            parent[e] = parent[parent[e]];
-            e = parent[e];
-        }
-        e
-    }
+    let mut runs = DisjointSets::new(edges.len());
     let mut column_start = 0; // first edge of the previous column
     for e in 0..edges.len() {
         let (i, j, _, _) = edges[e];
@@ -127,20 +121,17 @@ pub fn hem_floor(front: &DepthMap, back: &DepthMap, body: &BodyDepths<'_>, rule:
         }
         for f in column_start..e {
             if edges[f].0 + 1 == i && edges[f].1.abs_diff(j) <= 2 {
-                let (a, b) = (root(&mut parent, e), root(&mut parent, f));
-                parent[a.max(b)] = a.min(b);
+                runs.union(e as u32, f as u32);
             }
         }
     }
-    let mut columns_of_run: std::collections::HashMap<usize, std::collections::BTreeSet<usize>> = Default::default();
-    for e in 0..edges.len() {
-        let r = root(&mut parent, e);
-        columns_of_run.entry(r).or_default().insert(edges[e].0);
+    let mut columns_of_run: std::collections::HashMap<u32, std::collections::BTreeSet<usize>> = Default::default();
+    for (e, edge) in edges.iter().enumerate() {
+        columns_of_run.entry(runs.find(e as u32)).or_default().insert(edge.0);
     }
     let min_columns = (rule.min_width / px).ceil() as usize;
     for e in 0..edges.len() {
-        let r = root(&mut parent, e);
-        if columns_of_run[&r].len() < min_columns {
+        if columns_of_run[&runs.find(e as u32)].len() < min_columns {
             continue;
         }
         let (i, j, z_front, z_back) = edges[e];
